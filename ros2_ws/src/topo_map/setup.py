@@ -26,6 +26,7 @@ setup(
     entry_points={
         'console_scripts': [
             'topo-map = topo_map.cli:main',
+            'topo-map-server = topo_map.map_server_node:main',
         ],
     },
 )

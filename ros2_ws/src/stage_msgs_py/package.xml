@@ -1,0 +1,16 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>stage_msgs_py</name>
+  <version>0.1.0</version>
+  <description>STAGE wire contract over standard interfaces: topic names, QoS profiles, validated JSON codecs on std_msgs/String.</description>
+  <maintainer email="stage@example.org">STAGE team</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

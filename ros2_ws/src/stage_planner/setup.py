@@ -1,0 +1,33 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'stage_planner'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+    ],
+    install_requires=['setuptools', 'numpy', 'torch', 'PyYAML', 'topo_map', 'stage_msgs_py'],
+    extras_require={'test': ['pytest']},
+    zip_safe=True,
+    maintainer='STAGE team',
+    maintainer_email='stage@example.org',
+    description='Per-robot STAGE planner node and the STAGE learning core.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'stage-train = stage_planner.train:main',
+            'stage-eval = stage_planner.evaluate:main',
+            'stage-exact = stage_planner.exact:main',
+            'stage-planner = stage_planner.planner_node:main',
+            'stage-bringup = stage_planner.bringup:main',
+        ],
+    },
+)
