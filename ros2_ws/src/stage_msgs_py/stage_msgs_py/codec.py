@@ -1,0 +1,336 @@
+"""STAGE wire messages and their validated JSON codec (pure Python: no rclpy import here).
+
+Carrier
+-------
+Every STAGE message travels as a ``std_msgs/String`` whose ``data`` is ONE JSON object, e.g.::
+
+    {"v": 1, "kind": "edge_status", "edge": [3, 16], "status": "blocked",
+     "reporter": "robot1", "stamp": 12.5, "source": "probe"}
+
+Why a JSON string rather than custom ``.msg`` interfaces:
+
+* standard type only -- nothing to generate, no rosidl/colcon step, every node (and the plain
+  Python venv) can talk to the stack immediately;
+* ``ros2 topic echo /stage/edge_status`` prints readable JSON, and rosbag files stay readable
+  without our package;
+* the schema is versioned explicitly (``"v"``) so a reader can reject a payload it does not
+  understand instead of misreading it.
+
+Cost: DDS does no type checking of the content. So EVERY decode validates the whole payload
+(:func:`from_json`) and raises :class:`MessageError` -- one line, naming the message kind and
+what is wrong -- for anything unexpected (not JSON, not an object, wrong/missing schema version,
+wrong kind, missing field, unknown extra field, wrong type, bad enum value, negative step,
+non-finite or negative stamp). Constructing a dataclass with bad values raises the same error,
+so a publisher cannot emit a payload its readers would reject. :func:`check_against_map` adds
+the checks that need the map (edge / node / robot must exist).
+
+Message kinds (``KINDS``): ``edge_status``, ``robot_state``, ``target_found``,
+``mission_status``. ``stamp`` is seconds (float, ROS or sim clock, >= 0).
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import MISSING, dataclass, fields
+from typing import Any, Dict, Optional, Tuple, Type, Union
+
+SCHEMA_VERSION = 1
+
+EDGE_STATUSES = ('passable', 'blocked')
+EDGE_SOURCES = ('probe', 'watchdog', 'operator', 'sim')
+ROBOT_MODES = ('idle', 'moving', 'arrived', 'holding', 'done')
+MISSION_STATES = ('running', 'captured', 'timeout', 'aborted')
+
+# Same rule as topo_map.loader: a robot name must be a valid ROS namespace segment.
+ROBOT_NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
+_MAX_SHOWN = 60  # characters of an offending value quoted in an error
+
+
+class MessageError(ValueError):
+    """A message is invalid. ``str(err)`` is ONE line: ``<kind>: <what is wrong>``."""
+
+    def __init__(self, kind: str, message: str):
+        self.kind, self.message = kind, message
+        super().__init__(f'{kind}: {message}'.replace('\n', ' '))
+
+
+def _show(value: Any) -> str:
+    s = repr(value).replace('\n', ' ')
+    return s if len(s) <= _MAX_SHOWN else s[:_MAX_SHOWN - 3] + '...'
+
+
+# --------------------------------------------------------------------------- field checks
+def _int(kind, name, v, minimum: Optional[int] = None) -> int:
+    # bool is an int subclass: never accept true/false where an integer is wanted
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise MessageError(kind, f"field '{name}' must be an integer, got {type(v).__name__} {_show(v)}")
+    if minimum is not None and v < minimum:
+        raise MessageError(kind, f"field '{name}' must be >= {minimum}, got {v}")
+    return v
+
+
+def _stamp(kind, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise MessageError(kind, f"field 'stamp' must be a number (seconds), got {type(v).__name__} {_show(v)}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise MessageError(kind, f"field 'stamp' must be finite, got {v}")
+    if v < 0:
+        raise MessageError(kind, f"field 'stamp' must be >= 0 seconds, got {v}")
+    return v
+
+
+def _str(kind, name, v) -> str:
+    if not isinstance(v, str):
+        raise MessageError(kind, f"field '{name}' must be a string, got {type(v).__name__} {_show(v)}")
+    return v
+
+
+def _enum(kind, name, v, allowed) -> str:
+    _str(kind, name, v)
+    if v not in allowed:
+        raise MessageError(kind, f"field '{name}' must be one of {', '.join(allowed)}, got {_show(v)}")
+    return v
+
+
+def _robot(kind, name, v) -> str:
+    _str(kind, name, v)
+    if not ROBOT_NAME_RE.match(v):
+        raise MessageError(kind, f"field '{name}' must be a robot name matching [A-Za-z][A-Za-z0-9_]*, got {_show(v)}")
+    return v
+
+
+def _set(obj, name, value):
+    object.__setattr__(obj, name, value)  # normalise a frozen dataclass field in __post_init__
+
+
+# --------------------------------------------------------------------------- messages
+@dataclass(frozen=True)
+class EdgeStatus:
+    """An observed status of one map edge. ``edge`` is normalised to sorted node ids ``(a, b)``, a < b.
+
+    ``source``: 'probe' (robot perception at an endpoint), 'watchdog' (navigation found a
+    non-vulnerable edge impassable), 'operator' (stage-report-edge), 'sim' (simulator truth).
+    """
+
+    edge: Tuple[int, int]
+    status: str
+    reporter: str
+    stamp: float
+    source: str = 'probe'
+
+    KIND = 'edge_status'
+
+    def __post_init__(self):
+        k = self.KIND
+        e = self.edge
+        if isinstance(e, (str, bytes)) or not hasattr(e, '__len__') or len(e) != 2:
+            raise MessageError(k, f"field 'edge' must be a pair of node ids [a, b], got {_show(e)}")
+        a, b = (_int(k, 'edge', v) for v in e)
+        if a == b:
+            raise MessageError(k, f"field 'edge' is a self-loop [{a}, {b}]")
+        _set(self, 'edge', (a, b) if a < b else (b, a))
+        _enum(k, 'status', self.status, EDGE_STATUSES)
+        _str(k, 'reporter', self.reporter)
+        if not self.reporter:
+            raise MessageError(k, "field 'reporter' must not be empty")
+        _set(self, 'stamp', _stamp(k, self.stamp))
+        _enum(k, 'source', self.source, EDGE_SOURCES)
+
+    @property
+    def passable(self) -> bool:
+        return self.status == 'passable'
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """One robot's progress: at map node ``node`` (last reached), heading for ``goal`` (== node when
+    not moving), at planner step ``step``; ``alive`` False once the robot dropped out."""
+
+    robot: str
+    node: int
+    goal: int
+    step: int
+    mode: str
+    alive: bool
+    stamp: float
+
+    KIND = 'robot_state'
+
+    def __post_init__(self):
+        k = self.KIND
+        _robot(k, 'robot', self.robot)
+        _int(k, 'node', self.node)
+        _int(k, 'goal', self.goal)
+        _int(k, 'step', self.step, minimum=0)
+        _enum(k, 'mode', self.mode, ROBOT_MODES)
+        if not isinstance(self.alive, bool):
+            raise MessageError(k, f"field 'alive' must be true or false, got {type(self.alive).__name__} {_show(self.alive)}")
+        _set(self, 'stamp', _stamp(k, self.stamp))
+
+
+@dataclass(frozen=True)
+class TargetFound:
+    """Robot ``robot`` sees the target at map node ``node``."""
+
+    robot: str
+    node: int
+    stamp: float
+
+    KIND = 'target_found'
+
+    def __post_init__(self):
+        k = self.KIND
+        _robot(k, 'robot', self.robot)
+        _int(k, 'node', self.node)
+        _set(self, 'stamp', _stamp(k, self.stamp))
+
+
+@dataclass(frozen=True)
+class MissionStatus:
+    """Mission progress. ``capture_time`` (moves) is set iff ``state == 'captured'``; ``robots``
+    is stored as a tuple (a list is accepted and converted)."""
+
+    state: str
+    step: int
+    capture_time: Optional[int]
+    robots: Tuple[str, ...]
+    stamp: float
+
+    KIND = 'mission_status'
+
+    def __post_init__(self):
+        k = self.KIND
+        _enum(k, 'state', self.state, MISSION_STATES)
+        _int(k, 'step', self.step, minimum=0)
+        if self.capture_time is not None:
+            _int(k, 'capture_time', self.capture_time, minimum=0)
+        if (self.state == 'captured') != (self.capture_time is not None):
+            raise MessageError(k, f"field 'capture_time' must be set iff state is 'captured' "
+                                  f"(state {self.state!r}, capture_time {_show(self.capture_time)})")
+        if isinstance(self.robots, (str, bytes)) or not isinstance(self.robots, (list, tuple)):
+            raise MessageError(k, f"field 'robots' must be a list of robot names, got {_show(self.robots)}")
+        _set(self, 'robots', tuple(_robot(k, 'robots', r) for r in self.robots))
+        _set(self, 'stamp', _stamp(k, self.stamp))
+
+
+Message = Union[EdgeStatus, RobotState, TargetFound, MissionStatus]
+KINDS: Dict[str, Type] = {c.KIND: c for c in (EdgeStatus, RobotState, TargetFound, MissionStatus)}
+
+
+def kind_name(kind: Union[str, Type, Message]) -> str:
+    """The kind string of a kind name, message class or message instance (ValueError if unknown)."""
+    if isinstance(kind, str):
+        if kind not in KINDS:
+            raise MessageError(kind, f'unknown message kind (one of {", ".join(KINDS)})')
+        return kind
+    name = getattr(kind, 'KIND', None)
+    if name not in KINDS:
+        raise MessageError(str(kind), f'not a STAGE message (one of {", ".join(KINDS)})')
+    return name
+
+
+# --------------------------------------------------------------------------- codec
+def to_dict(msg: Message) -> Dict[str, Any]:
+    """The JSON object of a message (with ``v`` and ``kind``)."""
+    k = kind_name(msg)
+    d: Dict[str, Any] = {'v': SCHEMA_VERSION, 'kind': k}
+    for f in fields(msg):
+        v = getattr(msg, f.name)
+        d[f.name] = list(v) if isinstance(v, tuple) else v
+    return d
+
+
+def to_json(msg: Message) -> str:
+    """Compact one-line JSON (``allow_nan=False``: the dataclass already rejected NaN)."""
+    return json.dumps(to_dict(msg), separators=(',', ':'), allow_nan=False)
+
+
+def from_dict(data: Any, kind: Union[str, Type]) -> Message:
+    k = kind_name(kind)
+    cls = KINDS[k]
+    if not isinstance(data, dict):
+        raise MessageError(k, f'payload must be a JSON object, got {type(data).__name__}')
+    if 'v' not in data:
+        raise MessageError(k, f"missing schema version field 'v' (this reader understands v={SCHEMA_VERSION})")
+    v = data['v']
+    if isinstance(v, bool) or v != SCHEMA_VERSION:
+        raise MessageError(k, f'unsupported schema version v={_show(v)} (this reader understands v={SCHEMA_VERSION})')
+    if 'kind' in data and data['kind'] != k:
+        raise MessageError(k, f"payload is of kind {_show(data['kind'])}, expected {k!r} (wrong topic?)")
+    names = [f.name for f in fields(cls)]
+    extra = sorted(set(data) - set(names) - {'v', 'kind'})
+    if extra:
+        raise MessageError(k, f"unknown field(s) {', '.join(map(repr, extra))}")
+    kwargs = {}
+    for f in fields(cls):
+        if f.name in data:
+            kwargs[f.name] = data[f.name]
+        elif f.default is MISSING:
+            raise MessageError(k, f"missing field '{f.name}'")
+    if k == EdgeStatus.KIND and not isinstance(kwargs['edge'], list):
+        raise MessageError(k, f"field 'edge' must be a pair of node ids [a, b], got {_show(kwargs['edge'])}")
+    if k == MissionStatus.KIND and not isinstance(kwargs['robots'], list):
+        raise MessageError(k, f"field 'robots' must be a list of robot names, got {_show(kwargs['robots'])}")
+    return cls(**kwargs)
+
+
+def from_json(text: Union[str, bytes], kind: Union[str, Type]) -> Message:
+    """Parse and validate one payload of the given kind (name or class). Raises :class:`MessageError`."""
+    k = kind_name(kind)
+    if isinstance(text, bytes):
+        try:
+            text = text.decode('utf-8')
+        except UnicodeDecodeError:
+            raise MessageError(k, 'payload is not UTF-8 text') from None
+    if not isinstance(text, str):
+        raise MessageError(k, f'payload must be a JSON string, got {type(text).__name__}')
+    try:
+        # NaN/Infinity parse to floats and are then rejected by the field checks (clearer error)
+        data = json.loads(text)
+    except (ValueError, RecursionError) as e:
+        why = e.msg if isinstance(e, json.JSONDecodeError) else str(e)
+        raise MessageError(k, f'not valid JSON ({why}): {_show(text)}') from None
+    return from_dict(data, k)
+
+
+# --------------------------------------------------------------------------- map checks
+def check_against_map(msg: Message, topo) -> Message:
+    """Reject a message that names an edge, node or robot the map does not have.
+
+    ``topo`` is a :class:`topo_map.map_model.TopoMap`. Robots are those of ``topo.scenario.robots``.
+    A non-vulnerable edge reported blocked IS allowed (the navigation watchdog reports those).
+    Returns ``msg`` unchanged; raises :class:`MessageError`.
+    """
+    k = kind_name(msg)
+    where = f'map {topo.name!r}'
+
+    def node(name, v):
+        if not topo.has_node(v):
+            raise MessageError(k, f"field '{name}': unknown node {v} in {where}")
+
+    robots = {r.name for r in topo.scenario.robots}
+
+    def robot(name, v):
+        if v not in robots:
+            raise MessageError(k, f"field '{name}': unknown robot {v!r} in {where} (robots: {', '.join(sorted(robots))})")
+
+    if isinstance(msg, EdgeStatus):
+        a, b = msg.edge
+        for v in (a, b):
+            node('edge', v)
+        edges = {(x, y) if x < y else (y, x) for x, y in topo.edges}
+        if msg.edge not in edges:
+            raise MessageError(k, f"field 'edge': [{a}, {b}] is not an edge of {where}")
+    elif isinstance(msg, RobotState):
+        robot('robot', msg.robot)
+        node('node', msg.node)
+        node('goal', msg.goal)
+    elif isinstance(msg, TargetFound):
+        robot('robot', msg.robot)
+        node('node', msg.node)
+    elif isinstance(msg, MissionStatus):
+        for r in msg.robots:
+            robot('robots', r)
+    return msg
