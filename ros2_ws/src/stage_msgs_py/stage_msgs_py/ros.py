@@ -1,0 +1,110 @@
+"""Thin rclpy adapters over :mod:`stage_msgs_py.codec` (the only rclpy user in this package besides qos.py).
+
+* :func:`encode` / :func:`decode` -- dataclass <-> ``std_msgs/String``.
+* :func:`make_publisher` -- a :class:`TypedPublisher` on the right topic with the right QoS;
+  ``publish(msg)`` takes a dataclass of that kind.
+* :func:`make_subscription` -- a :class:`TypedSubscription` that decodes, validates (optionally
+  against a map) and calls ``callback(dataclass)``. A bad payload is dropped: the callback is
+  NOT called, one throttled warning is logged, ``rejected`` / ``last_error`` record it.
+
+``kind_or_topic`` is a message kind (``'edge_status'`` or the class ``EdgeStatus``: shared topic
+``/stage/edge_status``), or a topic name (``'/robot1/edge_probe'``: the kind is inferred for the
+STAGE topics, else pass ``kind=``). QoS defaults to :func:`stage_msgs_py.qos.shared_state_qos`.
+"""
+from __future__ import annotations
+
+from typing import Callable, Optional, Tuple, Type, Union
+
+from std_msgs.msg import String
+
+from . import topics
+from .codec import Message, MessageError, check_against_map, from_json, kind_name, to_json
+from .qos import shared_state_qos
+
+WARN_THROTTLE_SEC = 5.0
+
+KindOrTopic = Union[str, Type]
+
+
+def encode(msg: Message) -> String:
+    out = String()
+    out.data = to_json(msg)
+    return out
+
+
+def decode(string_msg: String, kind: KindOrTopic) -> Message:
+    """Parse and validate ``string_msg.data`` as ``kind``. Raises :class:`MessageError`."""
+    return from_json(getattr(string_msg, 'data', string_msg), kind)
+
+
+def resolve(kind_or_topic: KindOrTopic, kind: Optional[KindOrTopic] = None) -> Tuple[str, str]:
+    """``(topic, kind name)`` for a kind or a topic (see module doc). Raises ValueError (one line)."""
+    if isinstance(kind_or_topic, str) and kind_or_topic.startswith('/'):
+        topic = kind_or_topic
+        k = kind_name(kind) if kind is not None else topics.kind_for_topic(topic)
+        if k is None:
+            raise topics.TopicError(f'topic {topic!r} carries no known STAGE message kind: pass kind=')
+        return topic, k
+    k = kind_name(kind_or_topic)
+    return topics.topic_for_kind(k), k
+
+
+class TypedPublisher:
+    """Publishes dataclasses of one kind as JSON ``std_msgs/String``."""
+
+    def __init__(self, node, topic: str, kind: str, qos):
+        self.topic, self.kind = topic, kind
+        self.raw = node.create_publisher(String, topic, qos)
+
+    def publish(self, msg: Message) -> None:
+        if kind_name(msg) != self.kind:
+            raise MessageError(self.kind, f'cannot publish a {kind_name(msg)} on {self.topic}')
+        self.raw.publish(encode(msg))
+
+    def get_subscription_count(self) -> int:
+        return self.raw.get_subscription_count()
+
+
+class TypedSubscription:
+    """Decodes + validates each String; calls ``callback(msg)`` only for valid ones."""
+
+    def __init__(self, node, topic: str, kind: str, callback: Callable[[Message], None], qos,
+                 topo=None, on_reject: Optional[Callable[[MessageError], None]] = None):
+        self.topic, self.kind, self.topo = topic, kind, topo
+        self._node, self._callback, self._on_reject = node, callback, on_reject
+        self.received = 0        # valid messages handed to the callback
+        self.rejected = 0        # dropped payloads
+        self.last_error: Optional[str] = None
+        self.raw = node.create_subscription(String, topic, self._on_string, qos)
+
+    def _on_string(self, string_msg: String) -> None:
+        try:
+            msg = decode(string_msg, self.kind)
+            if self.topo is not None:
+                check_against_map(msg, self.topo)
+        except MessageError as e:
+            self.rejected += 1
+            self.last_error = str(e)
+            self._node.get_logger().warning(
+                f'dropped message on {self.topic} ({self.rejected} so far): {e}',
+                throttle_duration_sec=WARN_THROTTLE_SEC)
+            if self._on_reject is not None:
+                self._on_reject(e)
+            return
+        self.received += 1
+        self._callback(msg)
+
+
+def make_publisher(node, kind_or_topic: KindOrTopic, kind: Optional[KindOrTopic] = None,
+                   qos=None) -> TypedPublisher:
+    topic, k = resolve(kind_or_topic, kind)
+    return TypedPublisher(node, topic, k, qos if qos is not None else shared_state_qos())
+
+
+def make_subscription(node, kind_or_topic: KindOrTopic, callback: Callable[[Message], None],
+                      kind: Optional[KindOrTopic] = None, qos=None, topo=None,
+                      on_reject: Optional[Callable[[MessageError], None]] = None) -> TypedSubscription:
+    """``topo`` (a TopoMap) adds :func:`check_against_map`; ``on_reject(err)`` is called per drop."""
+    topic, k = resolve(kind_or_topic, kind)
+    return TypedSubscription(node, topic, k, callback, qos if qos is not None else shared_state_qos(),
+                             topo=topo, on_reject=on_reject)

@@ -1,0 +1,87 @@
+"""stage_msgs_py.ros over real DDS: shared QoS (transient local) and the reject path."""
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from std_msgs.msg import String  # noqa: E402
+
+from stage_msgs_py import topics  # noqa: E402
+from stage_msgs_py.codec import EdgeStatus, RobotState  # noqa: E402
+from stage_msgs_py.qos import shared_state_qos  # noqa: E402
+from stage_msgs_py.ros import decode, encode, make_publisher, make_subscription, resolve  # noqa: E402
+from topo_map.loader import load_map  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def ctx(ros_env):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    yield context
+    context.try_shutdown()
+
+
+def spin_until(ctx, nodes, cond, timeout=10.0):
+    ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+    for n in nodes:
+        ex.add_node(n)
+    deadline = time.monotonic() + timeout
+    try:
+        while not cond() and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        ex.shutdown()
+    return cond()
+
+
+def test_encode_decode_roundtrip_no_dds():
+    m = EdgeStatus((16, 3), 'blocked', 'robot1', 2.0)
+    s = encode(m)
+    assert isinstance(s, String)
+    assert decode(s, 'edge_status') == m
+    assert resolve('edge_status') == (topics.EDGE_STATUS, 'edge_status')
+    assert resolve(RobotState) == (topics.ROBOT_STATE, 'robot_state')
+    assert resolve('/robot1/edge_probe') == ('/robot1/edge_probe', 'edge_status')
+    with pytest.raises(ValueError):
+        resolve('/robot1/odom')
+
+
+def test_late_joiner_receives_earlier_edge_status(ctx):
+    pub_node = rclpy.create_node('pub_side', context=ctx)
+    pub = make_publisher(pub_node, 'edge_status')
+    sent = [EdgeStatus((3, 16), 'blocked', 'robot1', 1.0),
+            EdgeStatus((1, 3), 'blocked', 'robot2', 2.0, source='watchdog')]
+    for m in sent:
+        pub.publish(m)
+    # publish with nobody listening, then start the subscriber afterwards (late joiner)
+    spin_until(ctx, [pub_node], lambda: False, timeout=0.3)
+    sub_node = rclpy.create_node('late_sub', context=ctx)
+    got = []
+    sub = make_subscription(sub_node, 'edge_status', got.append, topo=load_map('simple_case'))
+    assert spin_until(ctx, [pub_node, sub_node], lambda: len(got) >= 2)
+    assert got == sent
+    assert sub.rejected == 0 and sub.received == 2
+    with pytest.raises(ValueError):
+        pub.publish(RobotState('robot1', 1, 1, 0, 'idle', True, 0.0))   # wrong kind for this topic
+    pub_node.destroy_node()
+    sub_node.destroy_node()
+
+
+def test_malformed_string_is_dropped_with_warning(ctx):
+    sub_node = rclpy.create_node('strict_sub', context=ctx)
+    got, rejects = [], []
+    sub = make_subscription(sub_node, topics.EDGE_STATUS, got.append,
+                            topo=load_map('simple_case'), on_reject=rejects.append)
+    raw_node = rclpy.create_node('raw_pub', context=ctx)
+    raw = raw_node.create_publisher(String, topics.EDGE_STATUS, shared_state_qos())
+    for text in ['not json', '{"v": 1, "edge": [1, 2], "status": "blocked", "reporter": "x", "stamp": 0}']:
+        raw.publish(String(data=text))
+    assert spin_until(ctx, [sub_node, raw_node], lambda: len(rejects) >= 2)
+    assert got == []
+    assert sub.rejected == 2 and sub.received == 0
+    assert 'not an edge' in sub.last_error and '\n' not in sub.last_error
+    raw_node.destroy_node()
+    sub_node.destroy_node()
