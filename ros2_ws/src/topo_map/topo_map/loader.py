@@ -304,7 +304,9 @@ def map_to_dict(topo: TopoMap) -> Dict[str, Any]:
         'arrival_radius': float(topo.arrival_radius),
         'nodes': nodes,
         'edges': [list(e) for e in topo.edges],
-        'vulnerable_edges': [{'edge': list(e), 'p': float(p)} for e, p in topo.vulnerable.items()],
+        # canonical order (the order of `edges`), so equal maps hash equal whatever the file order
+        'vulnerable_edges': [{'edge': list(edge_key(*e)), 'p': float(topo.vulnerable[edge_key(*e)])}
+                             for e in topo.edges if edge_key(*e) in topo.vulnerable],
         'scenario': {
             'robots': [{'name': r.name, 'start': r.start} for r in sc.robots],
             'target_prior': {int(k): float(v) for k, v in sc.target_prior.items()},

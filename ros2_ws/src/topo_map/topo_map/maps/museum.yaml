@@ -174,11 +174,11 @@ edges:
 vulnerable_edges:
 - edge: [27, 49]
   p: 0.5
+- edge: [35, 36]
+  p: 0.5
 - edge: [35, 49]
   p: 0.5
 - edge: [49, 50]
-  p: 0.5
-- edge: [35, 36]
   p: 0.5
 scenario:
   robots:

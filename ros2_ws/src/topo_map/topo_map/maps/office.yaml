@@ -134,13 +134,13 @@ edges:
 - [57, 58]
 - [59, 60]
 vulnerable_edges:
-- edge: [44, 58]
-  p: 0.5
 - edge: [44, 45]
   p: 0.5
-- edge: [53, 54]
+- edge: [44, 58]
   p: 0.5
 - edge: [49, 60]
+  p: 0.5
+- edge: [53, 54]
   p: 0.5
 scenario:
   robots:
