@@ -1,0 +1,189 @@
+"""stage_msgs_py.codec / topics: round trips, every malformed case, map checks (no ROS needed)."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from stage_msgs_py import topics
+from stage_msgs_py.codec import (SCHEMA_VERSION, EdgeStatus, MessageError, MissionStatus, RobotState,
+                                 TargetFound, check_against_map, from_json, to_dict, to_json)
+from topo_map.loader import ScenarioOverrides, load_map
+
+SAMPLES = [
+    EdgeStatus((3, 16), 'blocked', 'robot1', 12.5),
+    EdgeStatus((1, 3), 'passable', 'operator', 0.0, source='operator'),
+    RobotState('robot1', 1, 3, 4, 'moving', True, 3.25),
+    RobotState('robot2', 2, 2, 0, 'done', False, 0),
+    TargetFound('robot2', 17, 9.0),
+    MissionStatus('running', 3, None, ['robot1', 'robot2'], 1.0),
+    MissionStatus('captured', 6, 6, ('robot1',), 7.5),
+]
+
+
+@pytest.fixture(scope='module')
+def simple():
+    return load_map('simple_case')
+
+
+def good(kind='edge_status', **changes):
+    base = {
+        'edge_status': {'v': 1, 'kind': 'edge_status', 'edge': [3, 16], 'status': 'blocked',
+                        'reporter': 'robot1', 'stamp': 1.0, 'source': 'probe'},
+        'robot_state': {'v': 1, 'kind': 'robot_state', 'robot': 'robot1', 'node': 1, 'goal': 3,
+                        'step': 2, 'mode': 'moving', 'alive': True, 'stamp': 1.0},
+        'target_found': {'v': 1, 'robot': 'robot1', 'node': 7, 'stamp': 1.0},
+        'mission_status': {'v': 1, 'state': 'running', 'step': 0, 'capture_time': None,
+                           'robots': ['robot1'], 'stamp': 1.0},
+    }[kind]
+    d = dict(base)
+    for k, v in changes.items():
+        if v is DROP:
+            d.pop(k)
+        else:
+            d[k] = v
+    return json.dumps(d)
+
+
+DROP = object()
+
+
+@pytest.mark.parametrize('msg', SAMPLES, ids=lambda m: type(m).__name__)
+def test_round_trip(msg):
+    text = to_json(msg)
+    assert '\n' not in text
+    d = json.loads(text)
+    assert d['v'] == SCHEMA_VERSION and d['kind'] == msg.KIND
+    back = from_json(text, msg.KIND)
+    assert back == msg and type(back) is type(msg)
+    assert from_json(text.encode(), type(msg)) == msg        # bytes and class form accepted
+
+
+def test_normalisation():
+    e = EdgeStatus([16, 3], 'blocked', 'robot1', 1)
+    assert e.edge == (3, 16) and isinstance(e.stamp, float)
+    assert from_json(good(edge=[16, 3]), 'edge_status').edge == (3, 16)
+    assert from_json(good(source=DROP), 'edge_status').source == 'probe'   # optional field default
+    assert from_json(good('target_found'), 'target_found') == TargetFound('robot1', 7, 1.0)  # 'kind' optional
+    assert MissionStatus('running', 0, None, ['a'], 0).robots == ('a',)
+
+
+MALFORMED = [
+    # (kind, payload text, fragment expected in the one-line error)
+    ('edge_status', 'not json', 'not valid JSON'),
+    ('edge_status', '', 'not valid JSON'),
+    ('edge_status', '[1, 2]', 'must be a JSON object'),
+    ('edge_status', good(v=DROP), "missing schema version field 'v'"),
+    ('edge_status', good(v=2), 'unsupported schema version v=2'),
+    ('edge_status', good(v=True), 'unsupported schema version'),
+    ('edge_status', good(kind='robot_state'), 'wrong topic'),
+    ('edge_status', good(reporter=DROP), "missing field 'reporter'"),
+    ('edge_status', good(extra=1), "unknown field(s) 'extra'"),
+    ('edge_status', good(edge='3-16'), "field 'edge' must be a pair"),
+    ('edge_status', good(edge=[3, 16, 1]), "field 'edge' must be a pair"),
+    ('edge_status', good(edge=[3, 3]), 'self-loop'),
+    ('edge_status', good(edge=[3.0, 16]), "field 'edge' must be an integer"),
+    ('edge_status', good(status='open'), "field 'status' must be one of passable, blocked"),
+    ('edge_status', good(source='guess'), "field 'source' must be one of"),
+    ('edge_status', good(reporter=''), "'reporter' must not be empty"),
+    ('edge_status', good(reporter=5), "field 'reporter' must be a string"),
+    ('edge_status', good(stamp='now'), "field 'stamp' must be a number"),
+    ('edge_status', good(stamp=-1.0), "field 'stamp' must be >= 0"),
+    ('edge_status', good(stamp=float('nan')), "field 'stamp' must be finite"),
+    ('edge_status', good(stamp=float('inf')), "field 'stamp' must be finite"),
+    ('robot_state', good('robot_state', step=-1), "field 'step' must be >= 0"),
+    ('robot_state', good('robot_state', node=True), "field 'node' must be an integer"),
+    ('robot_state', good('robot_state', goal='3'), "field 'goal' must be an integer"),
+    ('robot_state', good('robot_state', mode='flying'), "field 'mode' must be one of"),
+    ('robot_state', good('robot_state', alive=1), "field 'alive' must be true or false"),
+    ('robot_state', good('robot_state', robot='robot 1'), "field 'robot' must be a robot name"),
+    ('robot_state', good('robot_state', alive=DROP), "missing field 'alive'"),
+    ('target_found', good('target_found', node=None), "field 'node' must be an integer"),
+    ('mission_status', good('mission_status', state='won'), "field 'state' must be one of"),
+    ('mission_status', good('mission_status', robots='robot1'), "field 'robots' must be a list"),
+    ('mission_status', good('mission_status', robots=['ok', '9bad']), "field 'robots' must be a robot name"),
+    ('mission_status', good('mission_status', state='captured'), "'capture_time' must be set iff"),
+    ('mission_status', good('mission_status', capture_time=3), "'capture_time' must be set iff"),
+    ('mission_status', good('mission_status', state='captured', capture_time=-2), "'capture_time' must be >= 0"),
+]
+
+
+@pytest.mark.parametrize('kind,text,fragment', MALFORMED, ids=[f'{k}:{f}' for k, _, f in MALFORMED])
+def test_malformed_rejected_one_line(kind, text, fragment):
+    with pytest.raises(MessageError) as ei:
+        from_json(text, kind)
+    msg = str(ei.value)
+    assert '\n' not in msg
+    assert msg.startswith(f'{kind}: ')
+    assert fragment in msg
+    assert isinstance(ei.value, ValueError)
+
+
+def test_long_garbage_is_truncated_in_error():
+    with pytest.raises(MessageError) as ei:
+        from_json('x' * 10000 + '\n\n', 'edge_status')
+    assert len(str(ei.value)) < 200 and '\n' not in str(ei.value)
+
+
+def test_unknown_kind():
+    with pytest.raises(MessageError, match='unknown message kind'):
+        from_json(good(), 'edge_state')
+
+
+def test_constructor_validates_too():
+    with pytest.raises(MessageError, match='stamp'):
+        EdgeStatus((1, 3), 'blocked', 'robot1', float('nan'))
+    with pytest.raises(MessageError, match='step'):
+        RobotState('robot1', 1, 1, -3, 'idle', True, 0.0)
+
+
+def test_check_against_map_accepts_valid(simple):
+    for m in SAMPLES:
+        assert check_against_map(m, simple) is m
+    # a non-vulnerable edge reported blocked (navigation watchdog) is allowed
+    check_against_map(EdgeStatus((1, 3), 'blocked', 'robot1', 0.0, source='watchdog'), simple)
+
+
+@pytest.mark.parametrize('msg,fragment', [
+    (EdgeStatus((1, 2), 'blocked', 'robot1', 0.0), 'is not an edge of'),
+    (EdgeStatus((1, 99), 'blocked', 'robot1', 0.0), 'unknown node 99'),
+    (RobotState('robot3', 1, 1, 0, 'idle', True, 0.0), "unknown robot 'robot3'"),
+    (RobotState('robot1', 1, 42, 0, 'moving', True, 0.0), "field 'goal': unknown node 42"),
+    (RobotState('robot1', 0, 1, 0, 'moving', True, 0.0), "field 'node': unknown node 0"),
+    (TargetFound('robot1', 18, 0.0), 'unknown node 18'),
+    (TargetFound('ghost', 7, 0.0), "unknown robot 'ghost'"),
+    (MissionStatus('running', 0, None, ['robot1', 'robot7'], 0.0), "unknown robot 'robot7'"),
+], ids=lambda x: x if isinstance(x, str) else type(x).__name__)
+def test_check_against_map_rejects(simple, msg, fragment):
+    with pytest.raises(MessageError) as ei:
+        check_against_map(msg, simple)
+    assert fragment in str(ei.value) and '\n' not in str(ei.value)
+
+
+def test_check_against_map_follows_overrides():
+    topo = load_map('simple_case', ScenarioOverrides(num_robots=3))
+    check_against_map(RobotState('robot3', 1, 1, 0, 'idle', True, 0.0), topo)
+
+
+def test_to_dict_keys():
+    assert list(to_dict(SAMPLES[0])) == ['v', 'kind', 'edge', 'status', 'reporter', 'stamp', 'source']
+
+
+def test_topics():
+    assert topics.EDGE_STATUS == '/stage/edge_status'
+    assert topics.MAP == '/stage/map' and topics.MARKERS == '/stage/markers'
+    assert topics.odom('robot1') == '/robot1/odom'
+    assert topics.goal_pose('r_2') == '/r_2/goal_pose'
+    assert topics.edge_probe('robot2') == '/robot2/edge_probe'
+    assert topics.kind_for_topic('/robot2/edge_probe') == 'edge_status'
+    assert topics.kind_for_topic(topics.MISSION_STATUS) == 'mission_status'
+    for bad in ['', '1robot', 'a/b', 'robot-1', None]:
+        with pytest.raises(topics.TopicError) as ei:
+            topics.odom(bad)
+        assert '\n' not in str(ei.value)
+
+
+def test_codec_and_topics_do_not_import_rclpy():
+    code = ('import sys, stage_msgs_py, stage_msgs_py.codec, stage_msgs_py.topics; '
+            'sys.exit(1 if "rclpy" in sys.modules else 0)')
+    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
