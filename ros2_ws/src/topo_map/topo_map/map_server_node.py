@@ -1,0 +1,223 @@
+"""``topo-map-server``: serves a STAGE map on ROS 2 and draws the team state in RViz.
+
+Node ``map_server``. Publishes the map YAML (canonical, after overrides) once on ``/stage/map``
+(transient local: late joiners get it), listens to ``/stage/edge_status``, ``/stage/robot_state``
+and ``/stage/target_found`` (each payload validated by stage_msgs_py and against the map; a
+reject logs a throttled warning and changes nothing), and publishes a ``MarkerArray`` on
+``/stage/markers`` at ``publish_rate_hz`` (content: :mod:`topo_map.markers`).
+
+Parameters (:class:`MapServerConfig`; defaults from ``config/map_server.yaml``, overridable with
+``--ros-args -p name:=value`` or ``--ros-args --params-file FILE``)::
+
+    python -m topo_map.map_server_node --ros-args -p map:=simple_case
+
+A bad map or parameter prints ONE line on stderr and exits 2.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+from dataclasses import dataclass
+from typing import List, Optional
+
+import rclpy
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import Point
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from std_msgs.msg import ColorRGBA, String
+from visualization_msgs.msg import Marker, MarkerArray
+
+from stage_msgs_py import topics
+from stage_msgs_py.qos import map_qos, markers_qos
+from stage_msgs_py.ros import make_subscription
+from topo_map.loader import MapError, ScenarioOverrides, dump_map, load_map
+from topo_map.markers import MapView, build_markers
+
+NODE_NAME = 'map_server'
+
+
+@dataclass(frozen=True)
+class MapServerConfig:
+    """Map server parameters (ROS parameters of the same names)."""
+
+    map: str = 'simple_case'          # shipped map name or path to a map YAML
+    publish_rate_hz: float = 2.0      # MarkerArray publish rate (> 0)
+    frame_id: str = ''                # override the map's frame_id ('' = as in the map)
+    num_robots: int = 0               # scenario override: team size (0 = as in the map)
+    passable_prob: float = -1.0       # scenario override: prior passability of every vulnerable edge (< 0 = as in the map)
+
+    def validate(self) -> 'MapServerConfig':
+        if not self.map:
+            raise ValueError("parameter 'map' is empty: give a shipped map name or a path")
+        if not self.publish_rate_hz > 0 or self.publish_rate_hz > 100:
+            raise ValueError(f"parameter 'publish_rate_hz' must be in (0, 100], got {self.publish_rate_hz}")
+        if self.num_robots < 0:
+            raise ValueError(f"parameter 'num_robots' must be >= 0, got {self.num_robots}")
+        if self.passable_prob > 1.0:
+            raise ValueError(f"parameter 'passable_prob' must be <= 1 (< 0 = as in the map), got {self.passable_prob}")
+        return self
+
+    def overrides(self) -> ScenarioOverrides:
+        return ScenarioOverrides(passable_prob=self.passable_prob if self.passable_prob >= 0 else None,
+                                 num_robots=self.num_robots or None)
+
+
+class ConfigError(ValueError):
+    """A bad parameter (one line)."""
+
+
+def default_params_file() -> Optional[str]:
+    """``share/topo_map/config/map_server.yaml`` if installed, else the source tree copy."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        path = os.path.join(get_package_share_directory('topo_map'), 'config', 'map_server.yaml')
+        if os.path.isfile(path):
+            return path
+    except Exception:  # noqa: BLE001 -- not installed through ament: fall back to the source tree
+        pass
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', 'config', 'map_server.yaml')
+    return os.path.normpath(path) if os.path.isfile(path) else None
+
+
+def read_config(node: Node) -> MapServerConfig:
+    """Declare every :class:`MapServerConfig` field as a parameter and read it. Raises ConfigError."""
+    values = {}
+    for f in dataclasses.fields(MapServerConfig):
+        try:
+            # dynamic typing so that '-p publish_rate_hz:=5' (an integer) is accepted; types checked below
+            node.declare_parameter(f.name, f.default, ParameterDescriptor(dynamic_typing=True))
+            v = node.get_parameter(f.name).value
+        except Exception as e:  # noqa: BLE001 -- rclpy raises several types for a badly typed override
+            raise ConfigError(f"parameter '{f.name}': {str(e).splitlines()[0] if str(e) else type(e).__name__} "
+                              f'(expected {type(f.default).__name__})') from None
+        if isinstance(f.default, float) and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if type(v) is not type(f.default):
+            raise ConfigError(f"parameter '{f.name}' must be {type(f.default).__name__}, got {v!r}")
+        values[f.name] = v
+    try:
+        return MapServerConfig(**values).validate()
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+
+
+def _color(c) -> ColorRGBA:
+    return ColorRGBA(r=float(c[0]), g=float(c[1]), b=float(c[2]), a=float(c[3]))
+
+
+def to_marker(d: dict, frame_id: str, stamp) -> Marker:
+    """One :mod:`topo_map.markers` dict -> ``visualization_msgs/Marker``."""
+    m = Marker()
+    m.header.frame_id = frame_id
+    m.header.stamp = stamp
+    m.ns, m.id = d['ns'], int(d['id'])
+    m.type = getattr(Marker, d['type'])
+    m.action = getattr(Marker, d['action'])
+    x, y, z = d.get('pose', (0.0, 0.0, 0.0))
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = float(x), float(y), float(z)
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in d.get('scale', (1.0, 1.0, 1.0)))
+    m.color = _color(d.get('color', (1.0, 1.0, 1.0, 1.0)))
+    m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in d.get('points', [])]
+    m.colors = [_color(c) for c in d.get('colors', [])]
+    m.text = d.get('text', '')
+    m.lifetime = Duration()          # 0 = forever: we republish the full set anyway
+    m.frame_locked = False
+    return m
+
+
+class MapServer(Node):
+    """Reads its :class:`MapServerConfig` parameters on construction; :meth:`serve` starts serving a map."""
+
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        self.cfg = read_config(self)        # ConfigError on a bad parameter
+        self.topo = None
+        self.view: Optional[MapView] = None
+        self.published = 0
+
+    def load(self):
+        """The configured map with the scenario overrides and frame override applied (MapError)."""
+        topo = load_map(self.cfg.map, self.cfg.overrides())
+        if self.cfg.frame_id:
+            topo = dataclasses.replace(topo, frame_id=self.cfg.frame_id, _index={})
+        return topo
+
+    def serve(self, topo) -> None:
+        self.topo = topo
+        self.frame_id = topo.frame_id
+        self.view = MapView(topo)
+        self.map_text = dump_map(topo, header=f'# served by {NODE_NAME} from {topo.source}\n')
+        self.map_pub = self.create_publisher(String, topics.MAP, map_qos())
+        self.map_pub.publish(String(data=self.map_text))
+        self.marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, markers_qos())
+        self.subs = [
+            make_subscription(self, 'edge_status', self._changed(self.view.apply_edge_status), topo=topo),
+            make_subscription(self, 'robot_state', self._changed(self.view.apply_robot_state), topo=topo),
+            make_subscription(self, 'target_found', self._changed(self.view.apply_target_found), topo=topo),
+        ]
+        self.timer = self.create_timer(1.0 / self.cfg.publish_rate_hz, self.publish_markers)
+        self.publish_markers()
+
+    def _changed(self, apply):
+        def cb(msg):
+            apply(msg)
+            self.get_logger().info(f'{msg.KIND}: {msg}', throttle_duration_sec=1.0)
+        return cb
+
+    def set_belief(self, belief) -> None:
+        """Hook for a future broadcast target belief (``[n]`` over dense node indices)."""
+        self.view.set_belief(belief)
+
+    def marker_array(self) -> MarkerArray:
+        stamp = self.get_clock().now().to_msg()
+        return MarkerArray(markers=[to_marker(d, self.frame_id, stamp) for d in build_markers(self.view)])
+
+    def publish_markers(self) -> None:
+        self.marker_pub.publish(self.marker_array())
+        self.published += 1
+
+
+def _fail(msg: str) -> int:
+    print(f'topo-map-server: {msg}', file=sys.stderr, flush=True)
+    return 2
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    defaults = default_params_file()
+    # the shipped YAML first: any --params-file / -p given by the user comes later and wins
+    init_args = argv[:1] + (['--ros-args', '--params-file', defaults] if defaults else []) + argv[1:]
+    try:
+        rclpy.init(args=init_args)
+    except Exception as e:  # noqa: BLE001 -- e.g. a malformed --ros-args or params file
+        return _fail(f'bad ROS arguments: {str(e).splitlines()[0] if str(e) else type(e).__name__}')
+    node = None
+    code = 0
+    try:
+        node = MapServer()
+        topo = node.load()                  # before any log line: a bad map prints exactly one line
+        node.get_logger().info(f'config: {node.cfg}')
+        node.serve(topo)
+        node.get_logger().info(f'serving map {topo.name!r} ({topo.num_nodes} nodes, {len(topo.edges)} edges, '
+                               f'{len(topo.vulnerable)} vulnerable) from {topo.source} on {topics.MAP}; '
+                               f'markers on {topics.MARKERS} at {node.cfg.publish_rate_hz} Hz, frame {topo.frame_id!r}')
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (ConfigError, MapError) as e:
+        code = _fail(str(e))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
