@@ -1,0 +1,341 @@
+"""Pure core of the headless STAGE simulator (no rclpy; :mod:`sim_bridge.sim_node` is the adapter).
+
+* Ground truth: a :class:`SimScenario` (true status of vulnerable edges, optional extra blocked
+  non-vulnerable edges, target start, seed) -- from YAML (:func:`load_scenario`), unspecified parts
+  drawn from the map's priors with the seed by the SAME code as training
+  (:class:`stage_planner.env.SearchEnv`, B = 1).
+* Robots drive in a straight line from their last node toward their latest goal at ``speed`` m/s
+  (simulated time), never across a blocked edge: a goal across a blocked edge leaves the robot at
+  the start of the edge (so the planner's watchdog fires). A goal that is neither the robot's node
+  nor a map neighbour of it is refused with a warning.
+* Odometry: the pose in the map frame (odom == map, documented simplification), optional Gaussian
+  noise. Edge probe: the true status of every vulnerable edge at the robot's node.
+* Team steps: when every live robot has reported (RobotState) reaching step t+1, the environment is
+  stepped with the joint action those nodes imply: the target moves per its model with the env's
+  RNG and capture is decided exactly as in :mod:`stage_planner.env`, so for the same scenario and
+  seed the node sequence equals the pure rollout's. Capture -> TargetFound + MissionStatus.
+* Time: the sim clock runs ``time_scale`` x wall time (the node multiplies wall dt); no /clock.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+import yaml
+
+from stage_msgs_py.codec import EdgeStatus as EdgeMsg, MissionStatus, RobotState, TargetFound
+
+
+class ScenarioError(ValueError):
+    """A bad scenario or sim parameter. ``str(err)`` is one line."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Parameters of the sim bridge (ROS parameters of sim_node; logged at start)."""
+
+    map: str = 'simple_case'       # shipped map name or path
+    scenario: str = ''             # scenario YAML path ('' = everything drawn from the priors)
+    seed: int = -1                 # episode seed; -1 = the scenario's seed (default 0)
+    num_robots: int = 0            # team-size override; 0 = as in the map
+    horizon: int = 0               # horizon override; 0 = as in the map
+    speed: float = 1.0             # robot speed, m/s of simulated time
+    time_scale: float = 1.0        # simulated seconds per wall second
+    odom_rate_hz: float = 20.0     # odometry publish rate (wall)
+    odom_noise_std: float = 0.0    # Gaussian noise (m) on published x, y
+    probe_period_s: float = 0.5    # re-publish the edge probe this often (wall) while a robot is at a node
+    robot_timeout_s: float = 30.0  # a robot silent this long (wall) is counted gone (it stays put in the env)
+    out_dir: str = ''              # episode log (episode.jsonl) and rosbag2 (bag/) here; '' = none
+    record_bag: bool = True        # write the MCAP bag into out_dir
+    mission_period_s: float = 1.0  # MissionStatus heartbeat (wall)
+
+    def log_line(self) -> str:
+        return 'sim config: ' + ', '.join(f'{k}={v!r}' for k, v in dataclasses.asdict(self).items())
+
+
+def validate_config(cfg: SimConfig) -> SimConfig:
+    for name in ('speed', 'time_scale', 'odom_rate_hz', 'probe_period_s', 'robot_timeout_s', 'mission_period_s'):
+        v = getattr(cfg, name)
+        if not math.isfinite(v) or v <= 0:
+            raise ScenarioError(f'parameter {name}: must be a finite number > 0, got {v}')
+    if not math.isfinite(cfg.odom_noise_std) or cfg.odom_noise_std < 0:
+        raise ScenarioError(f'parameter odom_noise_std: must be >= 0, got {cfg.odom_noise_std}')
+    if cfg.num_robots < 0 or cfg.horizon < 0:
+        raise ScenarioError('parameters num_robots / horizon: must be >= 0 (0 = as in the map)')
+    return cfg
+
+
+@dataclass
+class SimScenario:
+    """Ground truth of one episode (dense indices). ``edge_passable``: vulnerable edge row -> truth
+    (others sampled); ``blocked_extra``: non-vulnerable edge rows blocked in the sim only."""
+
+    edge_passable: Dict[int, bool] = field(default_factory=dict)
+    blocked_extra: Tuple[int, ...] = ()
+    target_start: Optional[int] = None
+    seed: int = 0
+
+
+def load_scenario(path: str, topo) -> SimScenario:
+    """Read a scenario YAML (format in sim_bridge/config/*.yaml). Raises :class:`ScenarioError`."""
+    if not path:
+        return SimScenario()
+    try:
+        with open(path, 'r', encoding='utf-8') as f:
+            data = yaml.safe_load(f)
+    except OSError as e:
+        raise ScenarioError(f'{path}: cannot read scenario: {e.strerror}') from None
+    except yaml.YAMLError:
+        raise ScenarioError(f'{path}: scenario is not valid YAML') from None
+    return scenario_from_dict(data or {}, topo, path)
+
+
+def scenario_from_dict(data, topo, src: str = '<scenario>') -> SimScenario:
+    if not isinstance(data, dict):
+        raise ScenarioError(f'{src}: scenario must be a mapping')
+    extra = set(data) - {'map', 'seed', 'edges', 'target_start'}
+    if extra:
+        raise ScenarioError(f'{src}: unknown scenario field(s) {", ".join(sorted(extra))}')
+    if 'map' in data and data['map'] not in (topo.name, topo.source):
+        raise ScenarioError(f'{src}: scenario is for map {data["map"]!r}, not {topo.name!r}')
+    seed = data.get('seed', 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f'{src}: seed must be an integer >= 0, got {seed!r}')
+    pairs = {tuple(p): k for k, p in enumerate(topo.edge_index_pairs().tolist())}
+    vul = topo.vulnerable_mask()
+    passable, extra_blocked = {}, []
+    for i, e in enumerate(data.get('edges', []) or []):
+        if not isinstance(e, dict) or set(e) != {'edge', 'passable'} or not isinstance(e['passable'], bool):
+            raise ScenarioError(f'{src}: edges[{i}] must be {{edge: [a, b], passable: true|false}}, got {e!r}')
+        ab = e['edge']
+        if not (isinstance(ab, list) and len(ab) == 2 and all(isinstance(v, int) and topo.has_node(v) for v in ab)):
+            raise ScenarioError(f'{src}: edges[{i}].edge {ab!r} must be two node ids of map {topo.name}')
+        k = pairs.get(tuple(sorted((topo.index(ab[0]), topo.index(ab[1])))))
+        if k is None:
+            raise ScenarioError(f'{src}: edges[{i}]: {ab} is not an edge of map {topo.name}')
+        if vul[k]:
+            passable[k] = e['passable']
+        elif not e['passable']:
+            extra_blocked.append(k)
+    target = data.get('target_start')
+    if target is not None:
+        if isinstance(target, bool) or not isinstance(target, int) or not topo.has_node(target):
+            raise ScenarioError(f'{src}: target_start {target!r} is not a node of map {topo.name}')
+        target = topo.index(target)
+    return SimScenario(passable, tuple(extra_blocked), target, seed)
+
+
+@dataclass
+class SimRobot:
+    name: str
+    x: float
+    y: float
+    yaw: float
+    node: int                        # last node reached (dense)
+    goal: int                        # latest goal (dense)
+    at_node: bool = True
+    blocked: bool = False            # goal across a blocked edge: waiting at the edge start
+    reported: Dict[int, int] = field(default_factory=dict)   # step -> node from RobotState
+    heard: float = -math.inf
+    alive: bool = True
+
+
+class SimCore:
+    """The simulated world. All ``now`` are wall seconds; ``advance`` takes simulated seconds."""
+
+    def __init__(self, topo, scenario: SimScenario, cfg: SimConfig, now: float = 0.0):
+        from stage_planner.env import EnvConfig, Scenario, SearchEnv
+        self.topo, self.cfg, self.scenario = topo, cfg, scenario
+        seed = cfg.seed if cfg.seed >= 0 else scenario.seed
+        self.env = SearchEnv(topo, EnvConfig(batch_size=1, seed=seed))
+        self.env.reset(Scenario(edge_passable=dict(scenario.edge_passable), target_start=scenario.target_start,
+                                seed=seed))
+        self.static = self.env.static
+        self.truth = self.env.truth[0].copy()                      # [E] bool (env truth)
+        self.physical = self.truth.copy()                          # [E] what robots can drive
+        self.physical[list(scenario.blocked_extra)] = False
+        self.pos = topo.positions()
+        self.names = list(topo.robot_names)
+        self.edge_of = {}
+        for k, (a, b) in enumerate(self.static.pairs):
+            self.edge_of[(int(a), int(b))] = self.edge_of[(int(b), int(a))] = k
+        self.robots: Dict[str, SimRobot] = {}
+        for name, v in zip(self.names, topo.robot_start_indices()):
+            self.robots[name] = SimRobot(name, float(self.pos[v, 0]), float(self.pos[v, 1]), 0.0, v, v)
+            self.robots[name].reported[0] = v
+            self.robots[name].heard = now
+        self.rng = np.random.default_rng(seed + 1)                 # odometry noise only
+        self.state = 'captured' if self.env.captured[0] else 'running'
+        self.capture_time: Optional[int] = 0 if self.state == 'captured' else None
+        self.captor: Optional[str] = None
+        if self.state == 'captured':
+            self.captor = self._captor()
+        self.log: List[dict] = [self._log_record([], start=True)]
+        self.t = 0
+
+    # ---------------------------------------------------------------- helpers
+    def nid(self, v: int) -> int:
+        return int(self.topo.node_ids[v])
+
+    @property
+    def target(self) -> int:
+        return int(self.env.target[0])
+
+    def _captor(self) -> str:
+        pos = self.env.knowledge.positions[0]
+        for name, v in zip(self.names, pos):
+            if int(v) == self.target:
+                return name
+        return self.names[0]
+
+    def _log_record(self, reveals, start=False) -> dict:
+        k = self.env.knowledge
+        rec = {'step': int(k.t[0]), 'robots': {n: self.nid(int(v)) for n, v in zip(self.names, k.positions[0])},
+               'target': self.nid(self.target),
+               'reveals': [[self.nid(int(self.static.pairs[e, 0])), self.nid(int(self.static.pairs[e, 1])), bool(ok)]
+                           for _, e, ok in reveals],
+               'captured': self.state == 'captured'}
+        if start:
+            rec['truth'] = {f'{self.nid(int(a))}-{self.nid(int(b))}': bool(self.physical[k_])
+                            for k_, (a, b) in enumerate(self.static.pairs)
+                            if self.static.vulnerable[k_] or not self.physical[k_]}
+        return rec
+
+    # ---------------------------------------------------------------- goals & motion
+    def set_goal(self, robot: str, x: float, y: float) -> Optional[str]:
+        """A goal pose for ``robot``; returns a one-line warning if refused (state unchanged)."""
+        r = self.robots.get(robot)
+        if r is None:
+            return f'goal for unknown robot {robot!r}'
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return f'{robot}: goal pose is not finite'
+        d = np.hypot(self.pos[:, 0] - x, self.pos[:, 1] - y)
+        g = int(np.argmin(d))
+        if d[g] > self.topo.arrival_radius:
+            return f'{robot}: goal ({x:.2f}, {y:.2f}) is not at a map node'
+        gx, gy = self.pos[r.goal]
+        if r.goal != r.node and math.hypot(gx - r.x, gy - r.y) <= self.topo.arrival_radius:
+            r.node = r.goal   # the planner saw the arrival (within arrival_radius) before we snapped
+        if g != r.node and (r.node, g) not in self.edge_of:
+            return f'{robot}: goal node {self.nid(g)} is not a neighbour of node {self.nid(r.node)}: refused'
+        r.goal = g
+        r.blocked = g != r.node and not self.physical[self.edge_of[(r.node, g)]]
+        return None
+
+    def advance(self, dt: float) -> List[str]:
+        """Move every robot ``dt`` simulated seconds. Returns names that reached a node this call."""
+        arrived = []
+        if self.state != 'running':
+            return arrived
+        for r in self.robots.values():
+            if r.blocked:
+                continue      # stays at the start of the blocked edge
+            gx, gy = self.pos[r.goal]
+            dx, dy = gx - r.x, gy - r.y
+            dist = math.hypot(dx, dy)
+            if dist < 1e-9:
+                if not r.at_node or r.node != r.goal:
+                    r.node, r.at_node = r.goal, True
+                    arrived.append(r.name)
+                continue
+            r.yaw = math.atan2(dy, dx)
+            step = self.cfg.speed * dt
+            r.at_node = False
+            if step >= dist:
+                r.x, r.y = float(gx), float(gy)
+                r.node, r.at_node = r.goal, True
+                arrived.append(r.name)
+            else:
+                r.x += dx / dist * step
+                r.y += dy / dist * step
+        return arrived
+
+    def odom(self, robot: str) -> Tuple[float, float, float]:
+        r = self.robots[robot]
+        if self.cfg.odom_noise_std > 0:
+            nx, ny = self.rng.normal(0.0, self.cfg.odom_noise_std, 2)
+            return r.x + float(nx), r.y + float(ny), r.yaw
+        return r.x, r.y, r.yaw
+
+    def probes(self, robot: str, now: float) -> List[EdgeMsg]:
+        """True status of the vulnerable edges at the robot's node (empty while it is between nodes)."""
+        r = self.robots[robot]
+        if not r.at_node:
+            return []
+        out = []
+        for k, (a, b) in enumerate(self.static.pairs):
+            if self.static.vulnerable[k] and r.node in (a, b):
+                out.append(EdgeMsg(edge=(self.nid(int(a)), self.nid(int(b))),
+                                   status='passable' if self.physical[k] else 'blocked',
+                                   reporter=robot, stamp=max(now, 0.0), source='sim'))
+        return out
+
+    # ---------------------------------------------------------------- team steps
+    def on_robot_state(self, msg: RobotState, now: float) -> List[object]:
+        """Record a planner's progress; step the env when the team step is complete.
+
+        Returns messages to publish (TargetFound, MissionStatus)."""
+        r = self.robots.get(msg.robot)
+        if r is None:
+            return []
+        r.heard, r.alive = now, msg.alive
+        if self.topo.has_node(msg.node):
+            r.reported.setdefault(msg.step, self.topo.index(msg.node))
+        return self.try_team_step(now)
+
+    def check_liveness(self, now: float) -> List[object]:
+        for r in self.robots.values():
+            if r.alive and now - r.heard > self.cfg.robot_timeout_s:
+                r.alive = False
+        return self.try_team_step(now)
+
+    def try_team_step(self, now: float) -> List[object]:
+        out: List[object] = []
+        while self.state == 'running':
+            t = int(self.env.knowledge.t[0])
+            live = [r for r in self.robots.values() if r.alive]
+            if not live or any(t + 1 not in r.reported for r in live):
+                break
+            old = self.env.knowledge.positions[0].copy()
+            actions = np.zeros((1, len(self.names)), np.int64)
+            for i, name in enumerate(self.names):
+                r = self.robots[name]
+                new = r.reported.get(t + 1, int(old[i])) if r.alive else int(old[i])
+                slots = self.static.action_nodes(np.asarray([old[i]]))[0]
+                hit = np.flatnonzero(slots == new)
+                actions[0, i] = int(hit[0]) if len(hit) else 0
+            try:
+                _, _, done, info = self.env.step(actions)
+            except ValueError:
+                # a move the env's knowledge does not allow (should not happen): keep the team still
+                _, _, done, info = self.env.step(np.zeros_like(actions))
+            if info['captured'][0]:
+                self.state, self.capture_time = 'captured', int(self.env.knowledge.t[0])
+                self.captor = self._captor()
+            elif done[0]:
+                self.state = 'timeout'
+            self.log.append(self._log_record(info['reveals']))
+            self.t = int(self.env.knowledge.t[0])
+            if self.state == 'captured':
+                out.append(TargetFound(robot=self.captor, node=self.nid(self.target), stamp=max(now, 0.0)))
+            out.append(self.mission_status(now))
+        return out
+
+    def mission_status(self, now: float) -> MissionStatus:
+        return MissionStatus(state=self.state, step=int(self.env.knowledge.t[0]), capture_time=self.capture_time,
+                             robots=tuple(self.names), stamp=max(now, 0.0))
+
+    def initial_messages(self, now: float) -> List[object]:
+        out: List[object] = []
+        if self.state == 'captured':
+            out.append(TargetFound(robot=self.captor, node=self.nid(self.target), stamp=max(now, 0.0)))
+        out.append(self.mission_status(now))
+        return out
+
+    def node_sequence(self) -> List[List[int]]:
+        """``[T+1][N]`` node ids per step from the episode log."""
+        return [[rec['robots'][n] for n in self.names] for rec in self.log]
