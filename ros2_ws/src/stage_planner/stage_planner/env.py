@@ -65,9 +65,12 @@ class Knowledge:
         self._med_of_edge = {int(e): 2 * j for j, e in enumerate(static.vuln_rows)}
 
     # ---------------------------------------------------------------- queries
-    def reveal_candidates(self, active: Optional[np.ndarray] = None) -> np.ndarray:
-        """``[B, E]`` bool: UNKNOWN edges incident to a robot's node (what the reveal rule shows)."""
-        inc = self._incident[self.positions].any(axis=1)          # [B, E]
+    def reveal_candidates(self, active: Optional[np.ndarray] = None,
+                          positions: Optional[np.ndarray] = None) -> np.ndarray:
+        """``[B, E]`` bool: UNKNOWN edges incident to a robot's node (what the reveal rule shows);
+        ``positions [B, N]`` defaults to the current ones."""
+        pos = self.positions if positions is None else np.asarray(positions, dtype=np.int64)
+        inc = self._incident[pos].any(axis=1)                     # [B, E]
         out = inc & (self.status == UNKNOWN)
         if active is not None:
             out &= np.asarray(active, bool)[:, None]
@@ -398,10 +401,8 @@ class SearchEnv:
         if self.config.swap_capture:
             cap |= ((old_pos == self.target[:, None]) & (new_pos == old_target[:, None])).any(axis=1)
         cap &= live
-        k.positions[live] = new_pos[live]
-        k.t[live] += 1
-        reveals = self._reveal(live)
-        k.belief_step(live)
+        bi, ei = np.nonzero(k.reveal_candidates(live, new_pos))
+        reveals = k.advance(new_pos, bi, ei, self.truth[bi, ei], live)   # same path as TeamKnowledge
         ended = live & (cap | (k.t >= s.T))
         ct = np.where(ended, np.where(cap, k.t, s.T), -1).astype(np.int64)
         self.captured |= cap
