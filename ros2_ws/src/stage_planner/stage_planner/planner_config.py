@@ -43,6 +43,8 @@ class PlannerConfig:
     odom_max_factor: float = 3.0       # odometry farther than this x max edge length from every node is ignored
     warn_throttle_s: float = 2.0       # repeated warnings of one kind are printed at most this often
     seed: int = 0                      # policy RNG seed (greedy policies ignore it)
+    state_file: str = ''               # own progress record for restarts; '' = $ROS_HOME/stage_planner/<robot>.json
+    resume_max_age_s: float = 600.0    # a record older than this (or of a finished mission) is ignored
 
     def as_dict(self) -> Dict[str, Any]:
         return dataclasses.asdict(self)
@@ -90,7 +92,7 @@ def validate(cfg: PlannerConfig) -> PlannerConfig:
         v = getattr(cfg, name)
         if not math.isfinite(v) or v <= 0:
             raise ConfigError(f'parameter {name}: must be a finite number > 0, got {v}')
-    for name in ('startup_wait_s', 'arrival_radius'):
+    for name in ('startup_wait_s', 'arrival_radius', 'resume_max_age_s'):
         v = getattr(cfg, name)
         if not math.isfinite(v) or v < 0:
             raise ConfigError(f'parameter {name}: must be a finite number >= 0, got {v}')
@@ -152,16 +154,5 @@ def load_policy_spec(spec: str, topo):
 
 
 def _make_baseline(entry, topo):
-    """A registry entry is a policy instance, or a factory taking the map (or its MapStatic)."""
-    if hasattr(entry, 'act'):
-        return entry
-    from .observation import MapStatic
-    for arg in (topo, MapStatic.from_topo(topo)):
-        try:
-            pol = entry(arg)
-        except TypeError:
-            continue
-        if hasattr(pol, 'act'):
-            return pol
-    pol = entry()
-    return pol
+    """A registry entry is a zero-argument factory (``BASELINES: name -> Callable[[], Policy]``)."""
+    return entry() if callable(entry) and not hasattr(entry, 'act') or isinstance(entry, type) else entry

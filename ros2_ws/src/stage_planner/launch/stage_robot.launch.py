@@ -1,0 +1,41 @@
+"""One real robot's STAGE planner (Jazzy install; Nav2 or any controller consumes
+``/<robot>/goal_pose``). Same planner spec as ``stage-bringup`` / stage_sim.launch.py
+(:func:`stage_planner.nodes_spec.node_list` restricted to this robot, no sim, no map server).
+
+    ros2 launch stage_planner stage_robot.launch.py robot:=robot1 map:=lab_demo policy:=policies/lab_demo/p.pt
+"""
+from stage_planner.nodes_spec import BringupConfig, node_list
+
+ARGUMENTS = {
+    'robot': 'robot1',
+    'map': 'simple_case',
+    'policy': 'baseline:optimistic',
+    'num_robots': '0',
+    'timing': 'lockstep',
+    'state_dir': '',        # '' = $ROS_HOME/stage_planner
+}
+
+
+def config_from_arguments(args: dict) -> BringupConfig:
+    a = {**ARGUMENTS, **args}
+    return BringupConfig(map=a['map'], policy=a['policy'], num_robots=int(a['num_robots']), timing=a['timing'],
+                         out_dir=a['state_dir'], robots=(a['robot'],), with_sim=False, with_map_server=False)
+
+
+def node_specs(args: dict):
+    return node_list(config_from_arguments(args))
+
+
+def generate_launch_description():
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    def setup(context):
+        args = {k: LaunchConfiguration(k).perform(context) for k in ARGUMENTS}
+        return [Node(package=s.package, executable=s.executable, name=s.name, namespace=s.namespace or None,
+                     parameters=[s.params], output='screen') for s in node_specs(args)]
+
+    return LaunchDescription([DeclareLaunchArgument(k, default_value=v) for k, v in ARGUMENTS.items()]
+                             + [OpaqueFunction(function=setup)])

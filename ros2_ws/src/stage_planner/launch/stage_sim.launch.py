@@ -1,0 +1,48 @@
+"""Simulated STAGE team for a real ROS 2 Jazzy install (launch / launch_ros are imported only in
+:func:`generate_launch_description`; they are not on PyPI). Same nodes as ``stage-bringup``:
+:func:`stage_planner.nodes_spec.node_list`.
+
+    ros2 launch stage_planner stage_sim.launch.py map:=simple_case \\
+        policy:=policies/simple_case/p05.pt scenario:=sim_bridge/config/simple_blocked.yaml time_scale:=20
+"""
+from stage_planner.nodes_spec import BringupConfig, node_list
+
+ARGUMENTS = {            # launch argument -> default (strings, as launch passes them)
+    'map': 'simple_case',
+    'policy': 'baseline:optimistic',
+    'scenario': '',
+    'seed': '-1',
+    'time_scale': '1.0',
+    'speed': '1.0',
+    'num_robots': '0',
+    'timing': 'lockstep',
+    'out_dir': '',
+}
+
+
+def config_from_arguments(args: dict) -> BringupConfig:
+    """Launch argument strings -> :class:`BringupConfig` (defaults from ARGUMENTS)."""
+    a = {**ARGUMENTS, **args}
+    return BringupConfig(map=a['map'], policy=a['policy'], scenario=a['scenario'], seed=int(a['seed']),
+                         time_scale=float(a['time_scale']), speed=float(a['speed']),
+                         num_robots=int(a['num_robots']), timing=a['timing'], out_dir=a['out_dir'])
+
+
+def node_specs(args: dict):
+    """The NodeSpecs this launch file starts for the given argument strings."""
+    return node_list(config_from_arguments(args))
+
+
+def generate_launch_description():
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    def setup(context):
+        args = {k: LaunchConfiguration(k).perform(context) for k in ARGUMENTS}
+        return [Node(package=s.package, executable=s.executable, name=s.name, namespace=s.namespace or None,
+                     parameters=[s.params], output='screen') for s in node_specs(args)]
+
+    return LaunchDescription([DeclareLaunchArgument(k, default_value=v) for k, v in ARGUMENTS.items()]
+                             + [OpaqueFunction(function=setup)])

@@ -1,0 +1,205 @@
+"""``stage-planner``: one robot's STAGE planner on ROS 2 (thin adapter over :mod:`.planner_core`).
+
+Run one per robot, in namespace ``/<robot>``::
+
+    python -m stage_planner.planner_node --ros-args -r __ns:=/robot1 \\
+        --params-file config/planner.yaml -p robot:=robot1 -p policy:=policies/simple_case/p05.pt
+
+Topics: subscribes ``/<robot>/odom`` (nav_msgs/Odometry; its pose is taken in the map frame -- the
+sim publishes odom == map), ``/<robot>/edge_probe`` and the shared ``/stage/*`` topics (raw JSON
+strings, validated by the core); publishes ``/<robot>/goal_pose`` (geometry_msgs/PoseStamped, frame
+``map``, yaw along the edge), ``/stage/robot_state`` and ``/stage/edge_status``. Parameters:
+:class:`stage_planner.planner_config.PlannerConfig`. A bad map / policy / parameter prints ONE line
+on stderr and exits 2. Own progress is saved to ``state_file`` after every change (restart resume).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from typing import List, Optional
+
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from stage_msgs_py import topics
+from stage_msgs_py.qos import command_qos, sensor_qos, shared_state_qos
+from stage_msgs_py.ros import make_publisher
+
+from .arrival import quaternion_from_yaw, yaw_from_quaternion
+from .goal_backend import PoseGoal, make_backend
+from .planner_config import (ConfigError, PlannerConfig, field_defaults, from_mapping, load_map_for,
+                             load_policy_for)
+from .planner_core import Log, Phase, PlannerCore, Publish, RuntimeKnowledge, SendGoal
+
+NODE_NAME = 'stage_planner'
+
+
+def default_state_file(robot: str) -> str:
+    home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
+    return os.path.join(home, 'stage_planner', f'{robot}.json')
+
+
+def read_resume(path: str, max_age_s: float, now: float) -> Optional[dict]:
+    """The saved record if present, recent, and of a mission still running; else None."""
+    try:
+        with open(path, 'r', encoding='utf-8') as f:
+            rec = json.load(f)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(rec, dict) or now - float(rec.get('saved', 0)) > max_age_s:
+        return None
+    if rec.get('phase') in (Phase.HOLDING.value, Phase.DONE.value):
+        return None
+    return rec
+
+
+class PlannerNode(Node):
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        values = {}
+        for name, default in field_defaults().items():
+            try:
+                self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+                values[name] = self.get_parameter(name).value
+            except Exception as e:  # noqa: BLE001 -- rclpy raises several types for a bad override
+                raise ConfigError(f'parameter {name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}') from None
+        self.cfg: PlannerConfig = from_mapping(values)
+        self.topo = load_map_for(self.cfg)
+        self.policy = load_policy_for(self.cfg, self.topo)
+        self.state_file = self.cfg.state_file or default_state_file(self.cfg.robot)
+
+    def start(self) -> None:
+        cfg, topo, now = self.cfg, self.topo, time.time()
+        log = self.get_logger()
+        log.info(cfg.log_line())
+        resume = read_resume(self.state_file, cfg.resume_max_age_s, now)
+        self.core = PlannerCore(topo, cfg, RuntimeKnowledge(topo, self.policy, cfg.seed), now, resume=resume)
+        self.edge_pub = make_publisher(self, 'edge_status')
+        self.state_pub = make_publisher(self, 'robot_state')
+        self.goal_pub = self.create_publisher(PoseStamped, topics.goal_pose(cfg.robot), command_qos())
+        self.backend = make_backend(cfg.goal_backend, self._publish_goal)
+        self.subs = [self.create_subscription(Odometry, topics.odom(cfg.robot), self._on_odom, sensor_qos()),
+                     self.create_subscription(String, topics.edge_probe(cfg.robot), self._on_probe, shared_state_qos())]
+        for kind, topic in topics.KIND_TOPICS.items():
+            self.subs.append(self.create_subscription(String, topic, self._shared_cb(kind), shared_state_qos()))
+        self.timer = self.create_timer(cfg.decision_period_s, self._on_timer)
+        self._saved = None
+        self.decision_ms: List[float] = []
+        log.info(f'planner for {cfg.robot} on map {topo.name!r} ({topo.num_nodes} nodes, team '
+                 f'{", ".join(topo.robot_names)}), policy {getattr(self.policy, "name", cfg.policy)!r}, '
+                 f'timing {cfg.timing}, state file {self.state_file}'
+                 + (f', resume record at step {resume.get("step")}' if resume else ''))
+
+    # ------------------------------------------------------------------ inputs
+    def _shared_cb(self, kind: str):
+        def cb(msg: String):
+            self._run(self.core.on_text(kind, msg.data, time.time()))
+        return cb
+
+    def _on_probe(self, msg: String) -> None:
+        self._run(self.core.on_probe_text(msg.data, time.time()))
+
+    def _on_odom(self, msg: Odometry) -> None:
+        t0 = time.perf_counter()
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        yaw = yaw_from_quaternion(q.z, q.w, q.x, q.y)
+        cmds = self.core.on_odom(float(p.x), float(p.y), yaw, time.time())
+        self._run(cmds)
+        if any(isinstance(c, SendGoal) for c in cmds):
+            self.decision_ms.append((time.perf_counter() - t0) * 1e3)
+
+    def _on_timer(self) -> None:
+        self._run(self.core.tick(time.time()))
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_goal(self, g: PoseGoal) -> None:
+        m = PoseStamped()
+        m.header.frame_id = g.frame_id
+        m.header.stamp = self.get_clock().now().to_msg()
+        m.pose.position.x, m.pose.position.y = g.x, g.y
+        qx, qy, qz, qw = quaternion_from_yaw(g.yaw)
+        m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = qx, qy, qz, qw
+        self.goal_pub.publish(m)
+
+    def _run(self, cmds) -> None:
+        log = self.get_logger()
+        for c in cmds:
+            if isinstance(c, SendGoal):
+                self.backend.send(c.goal)
+                log.info(f'step {c.goal.step}: goal node {c.goal.node_id} ({c.goal.x:.2f}, {c.goal.y:.2f}, '
+                         f'yaw {c.goal.yaw:.2f})')
+            elif isinstance(c, Publish):
+                (self.edge_pub if c.msg.KIND == 'edge_status' else self.state_pub).publish(c.msg)
+            elif isinstance(c, Log):
+                {'info': log.info, 'warn': log.warning, 'error': log.error}[c.level](c.text)
+        if cmds:
+            self._save()
+
+    def _save(self) -> None:
+        key = (self.core.step, self.core.node, self.core.phase, len(self.core.kn.pending),
+               self.core.kn.status.tobytes())
+        if key == self._saved or self.core.phase == Phase.INIT:
+            return
+        self._saved = key
+        rec = self.core.resume_record()
+        rec['saved'] = time.time()
+        try:
+            os.makedirs(os.path.dirname(self.state_file) or '.', exist_ok=True)
+            tmp = self.state_file + '.tmp'
+            with open(tmp, 'w', encoding='utf-8') as f:
+                json.dump(rec, f)
+            os.replace(tmp, self.state_file)   # atomic: a SIGKILL never leaves half a record
+        except OSError as e:
+            self.get_logger().warning(f'cannot save state file {self.state_file}: {e}', throttle_duration_sec=10.0)
+
+    def shutdown(self) -> None:
+        try:
+            self._run(self.core.shutdown_messages(time.time()))
+        except Exception:  # noqa: BLE001 -- the context may already be shut down
+            pass
+
+
+def _fail(msg: str) -> int:
+    print(f'stage-planner: {msg}', file=sys.stderr, flush=True)
+    return 2
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    try:
+        rclpy.init(args=argv)
+    except Exception as e:  # noqa: BLE001 -- e.g. a malformed --ros-args or params file
+        return _fail(f'bad ROS arguments: {str(e).splitlines()[0] if str(e) else type(e).__name__}')
+    node = None
+    code = 0
+    executor = None
+    try:
+        node = PlannerNode()
+        node.start()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except ConfigError as e:
+        code = _fail(str(e))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if hasattr(node, 'core'):
+                node.shutdown()
+            if executor is not None:
+                executor.shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

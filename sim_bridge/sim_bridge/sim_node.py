@@ -1,0 +1,224 @@
+"""``sim-bridge``: the headless STAGE simulator on ROS 2 (thin adapter over :mod:`.sim_core`).
+
+    python -m sim_bridge.sim_node --ros-args -p map:=simple_case \\
+        -p scenario:=sim_bridge/config/simple_blocked.yaml -p time_scale:=20.0 -p out_dir:=/tmp/run
+
+Publishes ``/<robot>/odom`` (nav_msgs/Odometry, frame ``odom`` -> ``base_link``; odom == map, so the
+planners use the pose as a map pose), ``/<robot>/edge_probe`` (true statuses at the robot's node),
+``/stage/target_found`` and ``/stage/mission_status``; subscribes ``/<robot>/goal_pose`` and
+``/stage/robot_state``. Time: the sim clock advances ``time_scale`` x wall time; message stamps
+are wall time (no /clock, use_sim_time stays false). Records every STAGE topic to
+``out_dir/bag`` (rosbag2, MCAP) and the episode to ``out_dir/episode.jsonl``.
+A bad map / scenario / parameter prints ONE line on stderr and exits 2.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from typing import List, Optional
+
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from stage_msgs_py import topics
+from stage_msgs_py.codec import MessageError, check_against_map, from_json
+from stage_msgs_py.qos import command_qos, map_qos, sensor_qos, shared_state_qos
+from stage_msgs_py.ros import make_publisher
+from topo_map.loader import MapError, ScenarioOverrides, load_map
+
+from .sim_core import ScenarioError, SimConfig, SimCore, load_scenario, validate_config
+
+NODE_NAME = 'sim_bridge'
+
+
+def read_config(node: Node) -> SimConfig:
+    values = {}
+    for f in dataclasses.fields(SimConfig):
+        try:
+            node.declare_parameter(f.name, f.default, ParameterDescriptor(dynamic_typing=True))
+            v = node.get_parameter(f.name).value
+        except Exception as e:  # noqa: BLE001
+            raise ScenarioError(f'parameter {f.name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}') from None
+        if isinstance(f.default, float) and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if type(v) is not type(f.default):
+            raise ScenarioError(f'parameter {f.name}: must be {type(f.default).__name__}, got {v!r}')
+        values[f.name] = v
+    return validate_config(SimConfig(**values))
+
+
+class SimNode(Node):
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        self.cfg = read_config(self)
+        ov = ScenarioOverrides(num_robots=self.cfg.num_robots or None, horizon=self.cfg.horizon or None)
+        try:
+            self.topo = load_map(self.cfg.map, ov if ov.any() else None)
+        except MapError as e:
+            raise ScenarioError(f'parameter map: {e}') from None
+        self.scenario = load_scenario(self.cfg.scenario, self.topo)
+
+    def start(self) -> None:
+        cfg, topo = self.cfg, self.topo
+        self.get_logger().info(cfg.log_line())
+        now = time.time()
+        self.sim = SimCore(topo, self.scenario, cfg, now)
+        self.bag = None
+        self.log_file = None
+        if cfg.out_dir:
+            os.makedirs(cfg.out_dir, exist_ok=True)
+            self.log_file = open(os.path.join(cfg.out_dir, 'episode.jsonl'), 'a', encoding='utf-8')
+            if cfg.record_bag:
+                from .bag_writer import BagWriter
+                path = os.path.join(cfg.out_dir, 'bag')
+                if os.path.exists(path):
+                    path = os.path.join(cfg.out_dir, f'bag_{int(now)}')
+                self.bag = BagWriter(path)
+        self.logged = 0
+        self.odom_pubs = {r: self.create_publisher(Odometry, topics.odom(r), sensor_qos()) for r in topo.robot_names}
+        self.probe_pubs = {r: make_publisher(self, topics.edge_probe(r)) for r in topo.robot_names}
+        self.found_pub = make_publisher(self, 'target_found')
+        self.mission_pub = make_publisher(self, 'mission_status')
+        self.subs = [self.create_subscription(PoseStamped, topics.goal_pose(r), self._goal_cb(r), command_qos())
+                     for r in topo.robot_names]
+        self.subs.append(self.create_subscription(String, topics.ROBOT_STATE, self._on_state, shared_state_qos()))
+        if self.bag is not None:
+            self._record_subscriptions()
+        self.last_tick = now
+        self.last_probe = {r: 0.0 for r in topo.robot_names}
+        self.last_mission = 0.0
+        self.sent_end = False
+        self._emit(self.sim.initial_messages(now))
+        self.timer = self.create_timer(1.0 / cfg.odom_rate_hz, self._on_timer)
+        truth = self.sim.log[0].get('truth', {})
+        self.get_logger().info(f'sim for map {topo.name!r}, robots {", ".join(topo.robot_names)}, target at node '
+                               f'{self.sim.nid(self.sim.target)}, truth {truth}, speed {cfg.speed} m/s x{cfg.time_scale}')
+
+    # ---------------------------------------------------------------- recording
+    def _record_subscriptions(self) -> None:
+        spec = [(t, String, 'std_msgs/msg/String', shared_state_qos()) for t in topics.KIND_TOPICS.values()]
+        spec.append((topics.MAP, String, 'std_msgs/msg/String', map_qos()))
+        for r in self.topo.robot_names:
+            spec += [(topics.odom(r), Odometry, 'nav_msgs/msg/Odometry', sensor_qos()),
+                     (topics.goal_pose(r), PoseStamped, 'geometry_msgs/msg/PoseStamped', command_qos()),
+                     (topics.edge_probe(r), String, 'std_msgs/msg/String', shared_state_qos())]
+        for topic, typ, name, qos in spec:
+            self.subs.append(self.create_subscription(
+                typ, topic, lambda data, t=topic, n=name: self.bag.write(t, n, time.time_ns(), data), qos, raw=True))
+
+    # ---------------------------------------------------------------- callbacks
+    def _goal_cb(self, robot: str):
+        def cb(msg: PoseStamped):
+            warn = self.sim.set_goal(robot, msg.pose.position.x, msg.pose.position.y)
+            if warn:
+                self.get_logger().warning(f'refused goal: {warn}', throttle_duration_sec=2.0)
+        return cb
+
+    def _on_state(self, msg: String) -> None:
+        try:
+            st = check_against_map(from_json(msg.data, 'robot_state'), self.topo)
+        except MessageError as e:
+            self.get_logger().warning(f'ignored robot_state: {e}', throttle_duration_sec=2.0)
+            return
+        self._emit(self.sim.on_robot_state(st, time.time()))
+
+    def _on_timer(self) -> None:
+        now = time.time()
+        dt = max(0.0, now - self.last_tick)
+        self.last_tick = now
+        arrived = self.sim.advance(dt * self.cfg.time_scale)
+        stamp = self.get_clock().now().to_msg()
+        for r, pub in self.odom_pubs.items():
+            x, y, yaw = self.sim.odom(r)
+            m = Odometry()
+            m.header.stamp, m.header.frame_id, m.child_frame_id = stamp, 'odom', 'base_link'
+            m.pose.pose.position.x, m.pose.pose.position.y = x, y
+            m.pose.pose.orientation.z, m.pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+            pub.publish(m)
+        for r in self.topo.robot_names:
+            if r in arrived or now - self.last_probe[r] >= self.cfg.probe_period_s:
+                self.last_probe[r] = now
+                for p in self.sim.probes(r, now):
+                    self.probe_pubs[r].publish(p)
+        self._emit(self.sim.check_liveness(now))
+        if now - self.last_mission >= self.cfg.mission_period_s:
+            self._emit([self.sim.mission_status(now)])
+        self._write_log()
+
+    def _emit(self, msgs) -> None:
+        for m in msgs:
+            if m.KIND == 'target_found':
+                self.found_pub.publish(m)
+                self.get_logger().info(f'target found by {m.robot} at node {m.node}')
+            else:
+                self.last_mission = time.time()
+                self.mission_pub.publish(m)
+                if m.state != 'running' and not self.sent_end:
+                    self.sent_end = True
+                    self.get_logger().info(f'mission {m.state} at step {m.step}'
+                                           + (f', capture time {m.capture_time}' if m.capture_time is not None else ''))
+        self._write_log()
+
+    def _write_log(self) -> None:
+        if self.log_file is None:
+            return
+        while self.logged < len(self.sim.log):
+            self.log_file.write(json.dumps(self.sim.log[self.logged]) + '\n')
+            self.logged += 1
+        self.log_file.flush()
+
+    def close(self) -> None:
+        if getattr(self, 'log_file', None) is not None:
+            self._write_log()
+            self.log_file.write(json.dumps({'event': 'end', 'state': self.sim.state,
+                                            'capture_time': self.sim.capture_time, 'step': self.sim.t}) + '\n')
+            self.log_file.close()
+            self.log_file = None
+        if getattr(self, 'bag', None) is not None:
+            self.bag.close()
+
+
+def _fail(msg: str) -> int:
+    print(f'sim-bridge: {msg}', file=sys.stderr, flush=True)
+    return 2
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    try:
+        rclpy.init(args=argv)
+    except Exception as e:  # noqa: BLE001
+        return _fail(f'bad ROS arguments: {str(e).splitlines()[0] if str(e) else type(e).__name__}')
+    node = executor = None
+    code = 0
+    try:
+        node = SimNode()
+        node.start()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except ScenarioError as e:
+        code = _fail(str(e))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+            if executor is not None:
+                executor.shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
