@@ -3,7 +3,8 @@
 Both planners replan every step from the shared knowledge in :class:`~stage_planner.observation.Obs`:
 1. goal assignment: score(i, v) = belief(v) / (1 + d_i(v)) with d the planner's hop distance from
    robot i; robots are assigned greedily (best remaining (robot, node) pair first), one goal per
-   robot and different goals while nodes with positive score remain; no positive score -> stay;
+   robot and different goals while nodes with positive score remain (then the remaining robots
+   share their own best node); no reachable belief mass at all -> stay;
 2. move: the valid action slot whose node is closest to the goal under the same distance
    (ties -> lowest slot, so stay wins when nothing is closer).
 
@@ -40,7 +41,11 @@ def assign_goals(belief: np.ndarray, d_robot: np.ndarray) -> np.ndarray:
         goals[bidx[ok], i[ok]] = v[ok]
         free[bidx, i] = False
         score[bidx[ok], :, v[ok]] = 0.0                          # distinct goals
-    return goals
+    # fewer positive-mass nodes than robots: the rest share their own best node (idle robots waste time)
+    best = np.argmax(np.where(np.isfinite(d_robot), belief[:, None, :] / (1.0 + d_robot), 0.0), axis=2)
+    has = np.take_along_axis(belief[:, None, :].repeat(N, 1), best[..., None], axis=2)[..., 0] > 0
+    has &= np.isfinite(np.take_along_axis(d_robot, best[..., None], axis=2)[..., 0])
+    return np.where((goals < 0) & has, best, goals)
 
 
 def step_towards(obs: Obs, dist: np.ndarray, goals: np.ndarray) -> np.ndarray:
