@@ -104,7 +104,7 @@ def stop_all(children: List[Child], grace: float = 5.0) -> None:
         c.log.close()
 
 
-def run(cfg: BringupConfig, timeout: float, quiet: bool = False) -> dict:
+def run(cfg: BringupConfig, timeout: float, quiet: bool = False, linger_s: float = 1.0) -> dict:
     """Start the nodes, wait for the mission's end or ``timeout``; returns ``{'state', 'step', 'exit'}``."""
     os.makedirs(cfg.out_dir, exist_ok=True)
     specs = node_list(cfg)
@@ -140,6 +140,8 @@ def run(cfg: BringupConfig, timeout: float, quiet: bool = False) -> dict:
             done.wait(0.1)
         if not done.is_set() and result['state'] == 'running':
             result['state'] = 'wall_timeout'
+        if done.is_set():
+            time.sleep(linger_s)    # let the sim's recorder take in the last messages
     finally:
         stop_all(children)
     result['exit_codes'] = {c.spec.label: c.proc.returncode for c in children}

@@ -1,0 +1,319 @@
+"""Pure planner step machine: decisions equal the pure environment, lockstep / async timing,
+teammate timeouts, holding on capture, rejected messages and odometry, probes, restart records,
+watchdog — all without DDS (planner cores + sim core joined in-process by sim_bridge.loopback)."""
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from sim_bridge.loopback import Loopback, pure_rollout
+from sim_bridge.sim_core import SimConfig, SimScenario, scenario_from_dict
+from stage_msgs_py.codec import EdgeStatus, MissionStatus, RobotState, TargetFound, to_json
+from stage_planner.baselines import BASELINES
+from stage_planner.planner_config import PlannerConfig
+from stage_planner.planner_core import Log, Phase, PlannerCore, Publish, RuntimeKnowledge, SendGoal
+from topo_map.loader import load_map
+
+CFG = PlannerConfig(robot='robot1', startup_wait_s=0.0, probe_timeout_s=0.5, teammate_timeout_s=5.0,
+                    nav_timeout_s=2.0, warn_throttle_s=1.0)
+
+
+@pytest.fixture(scope='module')
+def topo():
+    return load_map('simple_case')
+
+
+@pytest.fixture(scope='module')
+def policy():
+    return BASELINES['optimistic']()
+
+
+def scen(topo, passable, target=17, seed=0):
+    return scenario_from_dict({'seed': seed, 'target_start': target,
+                               'edges': [{'edge': [3, 16], 'passable': passable}]}, topo)
+
+
+def core_for(topo, policy, robot='robot1', now=0.0, **kw):
+    cfg = dataclasses.replace(CFG, robot=robot, **kw)
+    return PlannerCore(topo, cfg, RuntimeKnowledge(topo, policy), now=now)
+
+
+def goals(cmds):
+    return [c.goal for c in cmds if isinstance(c, SendGoal)]
+
+
+def states(cmds):
+    return [c.msg for c in cmds if isinstance(c, Publish) and isinstance(c.msg, RobotState)]
+
+
+def warns(cmds):
+    return [c.text for c in cmds if isinstance(c, Log) and c.level == 'warn']
+
+
+def state_text(robot, node, step, mode='arrived', alive=True, goal=None, stamp=1.0):
+    return to_json(RobotState(robot=robot, node=node, goal=node if goal is None else goal, step=step, mode=mode,
+                              alive=alive, stamp=stamp))
+
+
+# ----------------------------------------------------------------------------- end to end (pure)
+@pytest.mark.parametrize('passable', [True, False])
+def test_loopback_mission_equals_pure_rollout(topo, policy, passable):
+    sc = scen(topo, passable)
+    lb = Loopback(topo, policy, sc, planner_cfg=CFG)
+    assert lb.run(600.0) == 'captured'
+    expected = pure_rollout(topo, policy, sc, sc.seed)
+    assert lb.sim.node_sequence() == expected
+    assert lb.sim.capture_time == len(expected) - 1
+
+
+def test_blocked_shortcut_changes_route(topo, policy):
+    seqs = {}
+    for passable in (True, False):
+        lb = Loopback(topo, policy, scen(topo, passable), planner_cfg=CFG)
+        assert lb.run(600.0) == 'captured'
+        seqs[passable] = [s[1] for s in lb.sim.node_sequence()]      # robot2's nodes
+    # open shortcut: through 3 -> 16 -> 17; blocked: back out and round through 8..15
+    assert seqs[True][-3:] == [3, 16, 17]
+    assert 8 in seqs[False] and 15 in seqs[False] and len(seqs[False]) > len(seqs[True])
+
+
+def test_random_target_start_from_seed_matches_rollout(topo, policy):
+    sc = scenario_from_dict({'seed': 3}, topo)          # statuses and target drawn from the priors
+    lb = Loopback(topo, policy, sc, planner_cfg=CFG)
+    lb.run(600.0)
+    assert lb.sim.node_sequence() == pure_rollout(topo, policy, sc, 3)
+
+
+# ----------------------------------------------------------------------------- timing
+def test_lockstep_waits_for_teammate_then_decides(topo, policy):
+    c = core_for(topo, policy)
+    out = c.tick(0.0)
+    assert c.phase == Phase.WAITING and not goals(out)
+    assert states(out)[-1].step == 0 and states(out)[-1].node == 1
+    out = c.on_text('robot_state', state_text('robot2', 2, 0), 0.1)
+    (g,) = goals(out)
+    assert c.phase == Phase.NAVIGATING and g.node_id == 6 and g.frame_id == 'map' and g.step == 1
+    assert g.yaw == pytest.approx(math.pi / 2)        # node 1 (0,2) -> node 6 (0,4): +y
+
+
+def test_async_decides_without_teammate(topo, policy):
+    c = core_for(topo, policy, timing='async')
+    out = c.tick(0.0)
+    assert goals(out) and c.phase == Phase.NAVIGATING
+
+
+def test_teammate_timeout_counts_as_gone(topo, policy):
+    c = core_for(topo, policy)
+    c.tick(0.0)
+    out = c.tick(4.9)
+    assert not goals(out)
+    out = c.tick(5.1)
+    assert any('counted as gone' in w for w in warns(out))
+    assert goals(out) and not c.team['robot2'].alive
+
+
+def test_alive_false_is_gone(topo, policy):
+    c = core_for(topo, policy)
+    c.tick(0.0)
+    out = c.on_text('robot_state', state_text('robot2', 2, 0, alive=False, mode='done'), 0.2)
+    assert goals(out)
+
+
+def test_target_found_holds(topo, policy):
+    c = core_for(topo, policy)
+    c.tick(0.0)
+    c.on_text('robot_state', state_text('robot2', 2, 0), 0.1)
+    out = c.on_text('target_found', to_json(TargetFound(robot='robot2', node=5, stamp=1.0)), 0.2)
+    assert c.phase == Phase.HOLDING and states(out)[-1].mode == 'holding'
+    assert not goals(c.on_odom(0.0, 4.0, 0.0, 0.3)) and not goals(c.tick(100.0))
+
+
+def test_mission_status_end_holds(topo, policy):
+    c = core_for(topo, policy)
+    c.tick(0.0)
+    c.on_text('mission_status', to_json(MissionStatus('timeout', 20, None, ('robot1', 'robot2'), 1.0)), 0.1)
+    assert c.phase == Phase.HOLDING
+
+
+def test_arrival_advances_step_and_stay_keeps_heading(topo, policy):
+    c = core_for(topo, policy)
+    c.tick(0.0)
+    c.on_odom(0.0, 2.0, 1.0, 0.05)
+    c.on_text('robot_state', state_text('robot2', 2, 0), 0.1)
+    assert c.goal == topo.index(6)
+    out = c.on_odom(0.0, 3.0, 1.57, 0.2)               # half way: nothing
+    assert not out and c.step == 0
+    out = c.on_odom(0.05, 3.8, 1.57, 0.3)              # within 0.3 m of node 6
+    assert c.step == 1 and c.node == topo.index(6)
+    assert states(out)[0].step == 1 and states(out)[0].mode == 'arrived'
+    c.pose = (0.0, 4.0, 0.7)
+    c.goal = c.node
+    assert c.goal_pose().yaw == pytest.approx(0.7)
+
+
+# ----------------------------------------------------------------------------- probes
+def test_probe_wait_then_broadcast(topo, policy):
+    # robot2 starts at node 2; teleport it to node 3 (incident to the vulnerable edge 3-16)
+    c = core_for(topo, policy, robot='robot2')
+    c.resume = {'robot': 'robot2', 'map_hash': topo.content_hash(), 'step': 3, 'node': 3}
+    out = c.tick(0.0)
+    assert c.phase == Phase.PROBING and not states(out)
+    out = c.on_probe_text(to_json(EdgeStatus(edge=(3, 16), status='blocked', reporter='robot2', stamp=1.0,
+                                             source='sim')), 0.1)
+    edges = [m.msg for m in out if isinstance(m, Publish) and isinstance(m.msg, EdgeStatus)]
+    assert [(e.edge, e.status, e.source) for e in edges] == [((3, 16), 'blocked', 'probe')]
+    assert c.phase == Phase.WAITING and states(out)[-1].step == 3
+
+
+def test_probe_timeout_proceeds_with_warning(topo, policy):
+    c = core_for(topo, policy, robot='robot2')
+    c.resume = {'robot': 'robot2', 'map_hash': topo.content_hash(), 'step': 3, 'node': 3}
+    c.tick(0.0)
+    out = c.tick(0.6)
+    assert c.phase != Phase.PROBING and any('no probe result' in w for w in warns(out))
+
+
+# ----------------------------------------------------------------------------- rejected input
+def _ready(topo, policy):
+    c = core_for(topo, policy)
+    c.tick(0.0)
+    c.on_text('robot_state', state_text('robot2', 2, 0), 0.1)
+    c.on_text('edge_status', to_json(EdgeStatus(edge=(3, 16), status='passable', reporter='robot2', stamp=1.0)), 0.1)
+    return c
+
+
+BAD = {
+    'edge_status': [
+        '{not json',
+        json.dumps({'v': 1, 'kind': 'edge_status', 'edge': [3, 16], 'status': 'maybe', 'reporter': 'r', 'stamp': 1}),
+        to_json(EdgeStatus(edge=(1, 17), status='blocked', reporter='robot2', stamp=1.0)),          # unknown edge
+        to_json(EdgeStatus(edge=(3, 99), status='blocked', reporter='robot2', stamp=1.0)),          # unknown node
+        to_json(EdgeStatus(edge=(3, 16), status='blocked', reporter='robot2', stamp=1.0)),          # conflicting
+    ],
+    'robot_state': [
+        '[]',
+        json.dumps({'v': 1, 'kind': 'robot_state', 'robot': 'robot2', 'node': 2, 'goal': 2, 'step': -1,
+                    'mode': 'arrived', 'alive': True, 'stamp': 1}),
+        state_text('robot9', 2, 0),                                                                # unknown robot
+        state_text('robot2', 99, 0),                                                               # unknown node
+        state_text('robot2', 5, 0),                                                                # conflicting
+    ],
+    'target_found': [
+        '{"v": 2}',
+        to_json(TargetFound(robot='robot9', node=7, stamp=1.0)),
+        to_json(TargetFound(robot='robot2', node=99, stamp=1.0)),
+    ],
+    'mission_status': [
+        'null',
+        json.dumps({'v': 1, 'kind': 'mission_status', 'state': 'captured', 'step': 3, 'capture_time': None,
+                    'robots': ['robot1'], 'stamp': 1}),
+        to_json(MissionStatus('captured', 3, 3, ('robot9',), 1.0)),
+    ],
+}
+
+
+@pytest.mark.parametrize('kind,text', [(k, t) for k, ts in BAD.items() for t in ts])
+def test_bad_shared_message_warns_and_changes_nothing(topo, policy, kind, text):
+    c = _ready(topo, policy)
+    before, rejected = c.snapshot(), c.rejected
+    out = c.on_text(kind, text, 10.0)
+    assert c.snapshot() == before
+    assert c.rejected == rejected + 1
+    assert len(warns(out)) == 1 and not goals(out) and not [x for x in out if isinstance(x, Publish)]
+
+
+@pytest.mark.parametrize('text', ['garbage', to_json(EdgeStatus(edge=(1, 17), status='blocked', reporter='r',
+                                                                 stamp=1.0))])
+def test_bad_probe_message_warns_and_changes_nothing(topo, policy, text):
+    c = _ready(topo, policy)
+    before = c.snapshot()
+    out = c.on_probe_text(text, 10.0)
+    assert c.snapshot() == before and len(warns(out)) == 1
+
+
+def test_stale_teammate_state_rejected(topo, policy):
+    c = _ready(topo, policy)
+    c.on_text('robot_state', state_text('robot2', 5, 1), 0.2)
+    before = c.snapshot()
+    out = c.on_text('robot_state', state_text('robot2', 2, 0), 0.3)
+    assert c.snapshot() == before and 'older' in warns(out)[0]
+
+
+def test_watchdog_downgrade_is_accepted(topo, policy):
+    c = _ready(topo, policy)
+    k = c.edge_row[(4, 5)]
+    c.on_text('edge_status', to_json(EdgeStatus(edge=(4, 5), status='blocked', reporter='robot2', stamp=1.0,
+                                                 source='watchdog')), 0.3)
+    assert c.kn.status[k] == 2
+
+
+@pytest.mark.parametrize('xy', [(float('nan'), 0.0), (0.0, float('inf')), (500.0, 0.0)])
+def test_bad_odometry_ignored_with_throttled_warning(topo, policy, xy):
+    c = _ready(topo, policy)
+    before = c.snapshot()
+    out1 = c.on_odom(xy[0], xy[1], 0.0, 10.0)
+    out2 = c.on_odom(xy[0], xy[1], 0.0, 10.5)         # within warn_throttle_s: silent
+    out3 = c.on_odom(xy[0], xy[1], 0.0, 11.2)
+    assert c.snapshot() == before and c.pose is None or c.pose[0] == 0.0
+    assert len(warns(out1)) == 1 and not warns(out2) and 'suppressed' in warns(out3)[0]
+
+
+def test_duplicate_reveal_is_silent_and_relayed_once(topo, policy):
+    c = _ready(topo, policy)
+    t = to_json(EdgeStatus(edge=(3, 16), status='passable', reporter='robot2', stamp=1.0))
+    assert c.on_text('edge_status', t, 1.0) == []
+    c2 = core_for(topo, policy)
+    c2.tick(0.0)
+    out = c2.on_text('edge_status', t, 0.1)
+    assert [type(x.msg) for x in out if isinstance(x, Publish)] == [EdgeStatus]
+
+
+# ----------------------------------------------------------------------------- restart
+def test_resume_record_restores_step_node_and_knowledge(topo, policy):
+    lb = Loopback(topo, policy, scen(topo, True), planner_cfg=CFG)
+    while lb.sim.t < 3:
+        lb.tick()
+    old = lb.cores['robot2']
+    rec = json.loads(json.dumps(old.resume_record()))
+    new = PlannerCore(topo, old.cfg, RuntimeKnowledge(topo, policy), now=lb.now, resume=rec)
+    new.tick(lb.now)
+    assert new.step == old.step and new.node == old.node
+    assert (new.kn.status == old.kn.status).all()
+    np.testing.assert_allclose(new.kn.belief, old.kn.belief)
+    np.testing.assert_array_equal(new.kn.tk.mediators, old.kn.tk.mediators)
+
+
+def test_killed_planner_restarted_finishes_same_mission(topo, policy):
+    sc = scen(topo, True)
+    lb = Loopback(topo, policy, sc, planner_cfg=CFG)
+    while lb.sim.t < 2:
+        lb.tick()
+    rec = json.loads(json.dumps(lb.cores['robot2'].resume_record()))
+    lb.dead.add('robot2')                       # killed: no messages in or out for 1 s
+    for _ in range(20):
+        lb.tick()
+    cfg = lb.cores['robot2'].cfg
+    lb.cores['robot2'] = PlannerCore(topo, cfg, RuntimeKnowledge(topo, policy), now=lb.now, resume=rec)
+    # a restarted planner re-receives the transient-local history: every reveal and teammate state
+    lb.cores['robot2'].on_text('edge_status', to_json(EdgeStatus(edge=(3, 16), status='passable',
+                                                                 reporter='robot2', stamp=1.0)), lb.now)
+    lb.dead.discard('robot2')
+    assert lb.run(600.0) == 'captured'
+    assert lb.sim.node_sequence() == pure_rollout(topo, policy, sc, sc.seed)
+
+
+# ----------------------------------------------------------------------------- watchdog
+def test_watchdog_reports_sim_blocked_edge_and_replans(topo, policy):
+    sc = scenario_from_dict({'seed': 0, 'target_start': 17, 'edges': [
+        {'edge': [3, 16], 'passable': False}, {'edge': [5, 8], 'passable': False}]}, topo)
+    assert sc.blocked_extra
+    lb = Loopback(topo, policy, sc, planner_cfg=CFG)
+    lb.run(900.0)
+    w = [m for s, lvl, m in lb.logs if 'reporting edge [5, 8] blocked' in m]
+    assert w, lb.logs
+    k = lb.cores['robot1'].edge_row[(5, 8)]
+    assert all(c.kn.status[k] == 2 for c in lb.cores.values())
+    # 5-8 is the only way round once 3-16 is blocked: the team cannot reach 17 and runs out of time
+    assert lb.sim.state == 'timeout'

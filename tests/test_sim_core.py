@@ -1,0 +1,164 @@
+"""Pure sim core: scenarios (and their one-line errors), straight-line motion that never crosses a
+blocked edge, odometry noise, probes from ground truth, team steps with env semantics, bag writer."""
+import math
+
+import numpy as np
+import pytest
+
+from sim_bridge.sim_core import (ScenarioError, SimConfig, SimCore, SimScenario, load_scenario,
+                                 scenario_from_dict, validate_config)
+from stage_msgs_py.codec import RobotState
+from topo_map.loader import load_map
+
+
+@pytest.fixture(scope='module')
+def topo():
+    return load_map('simple_case')
+
+
+def state(robot, node, step, alive=True):
+    return RobotState(robot=robot, node=node, goal=node, step=step, mode='arrived', alive=alive, stamp=1.0)
+
+
+def test_shipped_scenarios_load(topo):
+    import glob
+    import os
+    files = sorted(glob.glob(os.path.join(os.path.dirname(__file__), '..', 'sim_bridge', 'config', 'simple_*.yaml')))
+    assert len(files) >= 3
+    for f in files:
+        sc = load_scenario(f, topo)
+        assert sc.target_start == topo.index(17)
+
+
+@pytest.mark.parametrize('data,needle', [
+    ([], 'must be a mapping'),
+    ({'bogus': 1}, 'unknown scenario field'),
+    ({'map': 'office'}, "not 'simple_case'"),
+    ({'seed': -1}, 'seed must be'),
+    ({'edges': [{'edge': [3, 16]}]}, 'edges[0] must be'),
+    ({'edges': [{'edge': [3, 99], 'passable': True}]}, 'two node ids'),
+    ({'edges': [{'edge': [1, 17], 'passable': True}]}, 'is not an edge'),
+    ({'target_start': 99}, 'target_start'),
+])
+def test_bad_scenario_one_line(topo, data, needle):
+    with pytest.raises(ScenarioError) as e:
+        scenario_from_dict(data, topo, 'scn.yaml')
+    assert needle in str(e.value) and '\n' not in str(e.value)
+
+
+def test_missing_scenario_file(topo, tmp_path):
+    with pytest.raises(ScenarioError, match='cannot read'):
+        load_scenario(str(tmp_path / 'nope.yaml'), topo)
+    (tmp_path / 'bad.yaml').write_text('a: [1,\n')
+    with pytest.raises(ScenarioError, match='not valid YAML'):
+        load_scenario(str(tmp_path / 'bad.yaml'), topo)
+
+
+@pytest.mark.parametrize('field,value', [('speed', 0.0), ('time_scale', -1.0), ('odom_rate_hz', float('nan')),
+                                         ('odom_noise_std', -0.1)])
+def test_bad_sim_config(field, value):
+    import dataclasses
+    with pytest.raises(ScenarioError, match=field):
+        validate_config(dataclasses.replace(SimConfig(), **{field: value}))
+
+
+def test_motion_straight_line_and_arrival(topo):
+    sim = SimCore(topo, SimScenario(target_start=topo.index(17)), SimConfig(speed=1.0))
+    assert sim.set_goal('robot1', 0.0, 4.0) is None          # node 1 (0,2) -> node 6 (0,4)
+    assert sim.advance(1.0) == []
+    x, y, yaw = sim.odom('robot1')
+    assert (x, y) == pytest.approx((0.0, 3.0)) and yaw == pytest.approx(math.pi / 2)
+    assert sim.probes('robot1', 0.0) == []                   # between nodes
+    assert sim.advance(1.5) == ['robot1']
+    assert sim.odom('robot1')[:2] == pytest.approx((0.0, 4.0))
+    assert sim.robots['robot1'].node == topo.index(6)
+
+
+def test_never_crosses_blocked_edge(topo):
+    sc = scenario_from_dict({'edges': [{'edge': [3, 16], 'passable': False}, {'edge': [5, 8], 'passable': False}],
+                             'target_start': 17}, topo)
+    sim = SimCore(topo, sc, SimConfig(speed=1.0))
+    sim.set_goal('robot2', 6.0, 2.0)                          # 2 -> 5
+    sim.advance(5.0)
+    assert sim.robots['robot2'].node == topo.index(5)
+    assert sim.set_goal('robot2', 8.0, 2.0) is None          # 5 -> 8 blocked (non-vulnerable, sim only)
+    for _ in range(10):
+        assert sim.advance(1.0) == []
+    assert sim.odom('robot2')[:2] == pytest.approx((6.0, 2.0))   # stays at the start of the edge
+
+
+def test_refuses_non_neighbour_and_off_node_goals(topo):
+    sim = SimCore(topo, SimScenario(), SimConfig())
+    assert 'not a neighbour' in sim.set_goal('robot1', 12.0, 2.0)
+    assert 'not at a map node' in sim.set_goal('robot1', 1.0, 1.0)
+    assert 'not finite' in sim.set_goal('robot1', float('nan'), 1.0)
+    assert 'unknown robot' in sim.set_goal('robot7', 0.0, 4.0)
+    assert sim.robots['robot1'].goal == topo.index(1)
+
+
+def test_odometry_noise(topo):
+    sim = SimCore(topo, SimScenario(), SimConfig(odom_noise_std=0.05))
+    xs = np.array([sim.odom('robot1')[:2] for _ in range(400)])
+    assert 0.03 < xs[:, 0].std() < 0.07 and abs(xs[:, 1].mean() - 2.0) < 0.02
+
+
+def test_probes_report_ground_truth_at_endpoint(topo):
+    sc = scenario_from_dict({'edges': [{'edge': [3, 16], 'passable': False}]}, topo)
+    sim = SimCore(topo, sc, SimConfig(speed=10.0))
+    sim.set_goal('robot1', 2.0, 2.0)                           # 1 -> 3
+    sim.advance(1.0)
+    (p,) = sim.probes('robot1', 5.0)
+    assert p.edge == (3, 16) and p.status == 'blocked' and p.reporter == 'robot1' and p.source == 'sim'
+
+
+def test_team_step_waits_for_all_and_captures(topo):
+    sim = SimCore(topo, scenario_from_dict({'target_start': 6}, topo), SimConfig())
+    assert sim.on_robot_state(state('robot1', 6, 1), 1.0) == []           # robot2 not there yet
+    out = sim.on_robot_state(state('robot2', 5, 1), 1.1)
+    kinds = [m.KIND for m in out]
+    assert kinds == ['target_found', 'mission_status']
+    assert out[0].robot == 'robot1' and out[0].node == 6
+    assert out[1].state == 'captured' and out[1].capture_time == 1
+    assert sim.node_sequence() == [[1, 2], [6, 5]]
+
+
+def test_silent_robot_counted_gone_stays_put(topo):
+    sim = SimCore(topo, scenario_from_dict({'target_start': 7}, topo), SimConfig(robot_timeout_s=2.0), now=0.0)
+    sim.on_robot_state(state('robot1', 6, 1), 0.5)
+    assert sim.t == 0
+    sim.robots['robot1'].heard = 2.9
+    sim.check_liveness(3.0)                                   # robot2 silent for 3 s
+    assert sim.t == 1 and sim.node_sequence()[-1] == [6, 2]
+
+
+def test_target_motion_uses_env_rng(topo):
+    """random-walk target: the sim's target sequence is the env's for the same seed and moves."""
+    import dataclasses
+    from topo_map.map_model import TargetMotion
+    from stage_planner.env import EnvConfig, Scenario, SearchEnv
+    walk = dataclasses.replace(topo, scenario=dataclasses.replace(topo.scenario, target_motion=TargetMotion('random_walk')),
+                               _index={})
+    sim = SimCore(walk, SimScenario(seed=5), SimConfig())
+    env = SearchEnv(walk, EnvConfig(batch_size=1, seed=5))
+    env.reset(Scenario(seed=5))
+    assert sim.target == env.target[0]
+    for step in range(1, 4):
+        sim.on_robot_state(state('robot1', 1, step), 1.0)
+        sim.on_robot_state(state('robot2', 2, step), 1.0)
+        env.step(np.zeros((1, 2), np.int64))
+        assert sim.target == env.target[0]
+
+
+def test_bag_writer_round_trip(tmp_path):
+    from rosbags.typesys import Stores, get_typestore
+    from sim_bridge.bag_writer import BagWriter, read_bag
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    String = ts.types['std_msgs/msg/String']
+    w = BagWriter(str(tmp_path / 'bag'))
+    for k in range(3):
+        w.write('/stage/robot_state', 'std_msgs/msg/String', 1000 + k,
+                ts.serialize_cdr(String(data=f'm{k}'), 'std_msgs/msg/String'))
+    w.close()
+    msgs = read_bag(str(tmp_path / 'bag'))
+    assert [m.data for _, _, _, m in msgs] == ['m0', 'm1', 'm2']
+    assert (tmp_path / 'bag' / 'bag.mcap').exists()
