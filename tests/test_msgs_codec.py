@@ -125,6 +125,17 @@ def test_long_garbage_is_truncated_in_error():
     assert len(str(ei.value)) < 200 and '\n' not in str(ei.value)
 
 
+def test_numpy_numbers_normalised():
+    np = pytest.importorskip('numpy')
+    m = RobotState('robot1', np.int64(3), np.int32(16), np.int64(2), 'moving', True, np.float64(1.5))
+    assert type(m.node) is int and type(m.goal) is int and type(m.step) is int and type(m.stamp) is float
+    assert from_json(to_json(m), 'robot_state') == m
+    e = EdgeStatus((np.int64(16), np.int64(3)), 'passable', 'robot1', 0.0)
+    assert e.edge == (3, 16) and all(type(v) is int for v in e.edge)
+    with pytest.raises(MessageError, match="'node' must be an integer"):
+        RobotState('robot1', np.float64(3.0), 3, 0, 'idle', True, 0.0)
+
+
 def test_unknown_kind():
     with pytest.raises(MessageError, match='unknown message kind'):
         from_json(good(), 'edge_state')

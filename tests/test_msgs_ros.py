@@ -70,7 +70,7 @@ def test_late_joiner_receives_earlier_edge_status(ctx):
     sub_node.destroy_node()
 
 
-def test_malformed_string_is_dropped_with_warning(ctx):
+def test_malformed_string_is_dropped_with_warning(ctx, capfd):
     sub_node = rclpy.create_node('strict_sub', context=ctx)
     got, rejects = [], []
     sub = make_subscription(sub_node, topics.EDGE_STATUS, got.append,
@@ -83,5 +83,7 @@ def test_malformed_string_is_dropped_with_warning(ctx):
     assert got == []
     assert sub.rejected == 2 and sub.received == 0
     assert 'not an edge' in sub.last_error and '\n' not in sub.last_error
+    err = capfd.readouterr().err
+    assert err.count('dropped message on /stage/edge_status') == 1    # throttled: one warning for two drops
     raw_node.destroy_node()
     sub_node.destroy_node()

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import re
 from dataclasses import MISSING, dataclass, fields
 from typing import Any, Dict, Optional, Tuple, Type, Union
@@ -62,16 +63,18 @@ def _show(value: Any) -> str:
 
 # --------------------------------------------------------------------------- field checks
 def _int(kind, name, v, minimum: Optional[int] = None) -> int:
-    # bool is an int subclass: never accept true/false where an integer is wanted
-    if isinstance(v, bool) or not isinstance(v, int):
+    # bool is an int subclass: never accept true/false where an integer is wanted. numpy integers
+    # (numbers.Integral) are accepted from publishers and normalised to int.
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
         raise MessageError(kind, f"field '{name}' must be an integer, got {type(v).__name__} {_show(v)}")
+    v = int(v)
     if minimum is not None and v < minimum:
         raise MessageError(kind, f"field '{name}' must be >= {minimum}, got {v}")
     return v
 
 
 def _stamp(kind, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
         raise MessageError(kind, f"field 'stamp' must be a number (seconds), got {type(v).__name__} {_show(v)}")
     v = float(v)
     if not math.isfinite(v):
@@ -161,9 +164,9 @@ class RobotState:
     def __post_init__(self):
         k = self.KIND
         _robot(k, 'robot', self.robot)
-        _int(k, 'node', self.node)
-        _int(k, 'goal', self.goal)
-        _int(k, 'step', self.step, minimum=0)
+        _set(self, 'node', _int(k, 'node', self.node))
+        _set(self, 'goal', _int(k, 'goal', self.goal))
+        _set(self, 'step', _int(k, 'step', self.step, minimum=0))
         _enum(k, 'mode', self.mode, ROBOT_MODES)
         if not isinstance(self.alive, bool):
             raise MessageError(k, f"field 'alive' must be true or false, got {type(self.alive).__name__} {_show(self.alive)}")
@@ -183,7 +186,7 @@ class TargetFound:
     def __post_init__(self):
         k = self.KIND
         _robot(k, 'robot', self.robot)
-        _int(k, 'node', self.node)
+        _set(self, 'node', _int(k, 'node', self.node))
         _set(self, 'stamp', _stamp(k, self.stamp))
 
 
@@ -203,9 +206,9 @@ class MissionStatus:
     def __post_init__(self):
         k = self.KIND
         _enum(k, 'state', self.state, MISSION_STATES)
-        _int(k, 'step', self.step, minimum=0)
+        _set(self, 'step', _int(k, 'step', self.step, minimum=0))
         if self.capture_time is not None:
-            _int(k, 'capture_time', self.capture_time, minimum=0)
+            _set(self, 'capture_time', _int(k, 'capture_time', self.capture_time, minimum=0))
         if (self.state == 'captured') != (self.capture_time is not None):
             raise MessageError(k, f"field 'capture_time' must be set iff state is 'captured' "
                                   f"(state {self.state!r}, capture_time {_show(self.capture_time)})")
