@@ -1,0 +1,127 @@
+"""evaluate() and the stage-eval CLI: JSON keys, reproducibility, statistics, bad input."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from topo_map.loader import load_map
+from stage_planner.baselines import ConservativePlanner
+from stage_planner.evaluate import evaluate, main
+from stage_planner.policy import RandomPolicy
+from stage_planner.stats import Z95, mean_ci95
+
+KEYS = {'mean_capture_time', 'ci95', 'capture_rate', 'episodes', 'map', 'map_hash', 'policy', 'baseline',
+        'passable_prob', 'seed', 'seconds'}
+
+
+def run(argv, capsys):
+    try:
+        rc = main(argv)
+    except SystemExit as e:
+        rc = e.code
+    c = capsys.readouterr()
+    return rc, c.out, c.err
+
+
+def test_mean_ci95():
+    m, h = mean_ci95([1, 2, 3, 4])
+    assert m == 2.5 and h == pytest.approx(Z95 * np.std([1, 2, 3, 4], ddof=1) / 2)
+    assert mean_ci95([7]) == (7.0, 0.0)
+    with pytest.raises(ValueError):
+        mean_ci95([])
+
+
+def test_evaluate_counts_and_reproducible():
+    topo = load_map('simple_case')
+    r1 = evaluate(topo, RandomPolicy(), episodes=150, seed=3, batch=64)
+    r2 = evaluate(topo, RandomPolicy(), episodes=150, seed=3, batch=64)
+    r3 = evaluate(topo, RandomPolicy(), episodes=150, seed=4, batch=64)
+    assert r1.episodes == 150 and len(r1.capture_times) == 150
+    assert np.array_equal(r1.capture_times, r2.capture_times)
+    assert not np.array_equal(r1.capture_times, r3.capture_times)
+    assert r1.mean_capture_time == pytest.approx(r1.capture_times.mean())
+    assert r1.capture_rate == pytest.approx(r1.captured.mean())
+    # uncaptured episodes count T
+    assert (r1.capture_times[~r1.captured] == topo.scenario.horizon).all()
+    assert (r1.capture_times <= topo.scenario.horizon).all()
+
+
+def test_evaluate_rejects_bad_args():
+    topo = load_map('simple_case')
+    with pytest.raises(ValueError, match='episodes'):
+        evaluate(topo, RandomPolicy(), episodes=0)
+    with pytest.raises(ValueError, match='batch'):
+        evaluate(topo, RandomPolicy(), episodes=5, batch=0)
+
+
+def test_cli_json(capsys):
+    rc, out, err = run(['--map', 'simple_case', '--baseline', 'conservative', '--episodes', '300',
+                        '--seed', '2', '--batch', '100', '--json'], capsys)
+    assert rc == 0, err
+    d = json.loads(out)
+    assert KEYS <= set(d)
+    assert d['episodes'] == 300 and d['map'] == 'simple_case' and d['policy'] == 'conservative'
+    assert d['passable_prob'] == 0.5 and d['seed'] == 2 and d['map_hash'] == load_map('simple_case').content_hash()
+    r = evaluate(load_map('simple_case'), ConservativePlanner(), episodes=300, seed=2, batch=100)
+    assert d['mean_capture_time'] == pytest.approx(r.mean_capture_time) and d['ci95'] == pytest.approx(r.ci95)
+
+
+def test_cli_overrides_and_table(capsys):
+    rc, out, _ = run(['--map', 'office', '--baseline', 'random', '--episodes', '20', '--passable-prob', '0.2',
+                      '--num-robots', '3', '--horizon', '7', '--json'], capsys)
+    d = json.loads(out)
+    assert rc == 0 and d['passable_prob'] == 0.2 and d['num_robots'] == 3 and d['horizon'] == 7
+    assert d['mean_capture_time'] <= 7
+    rc, out, _ = run(['--map', 'simple_case', '--baseline', 'optimistic', '--episodes', '20'], capsys)
+    assert rc == 0 and 'mean capture time' in out and not out.lstrip().startswith('{')
+
+
+def test_cli_exact_baseline(capsys):
+    rc, out, _ = run(['--map', 'simple_case', '--baseline', 'exact', '--episodes', '50', '--json'], capsys)
+    assert rc == 0 and json.loads(out)['policy'] == 'exact'
+
+
+@pytest.mark.parametrize('argv, needle', [
+    (['--map', 'nowhere', '--baseline', 'random'], 'not a shipped map'),
+    (['--map', 'simple_case', '--baseline', 'nope'], 'unknown baseline'),
+    (['--map', 'simple_case'], 'required'),
+    (['--map', 'simple_case', '--baseline', 'random', '--policy', 'x.pt'], 'not allowed'),
+    (['--baseline', 'random'], 'required'),
+    (['--map', 'simple_case', '--baseline', 'random', '--episodes', '0'], '--episodes'),
+    (['--map', 'simple_case', '--baseline', 'random', '--episodes', 'ten'], 'invalid int'),
+    (['--map', 'simple_case', '--baseline', 'random', '--batch', '0'], '--batch'),
+    (['--map', 'simple_case', '--baseline', 'random', '--passable-prob', '-0.1'], '--passable-prob'),
+    (['--map', 'simple_case', '--baseline', 'random', '--num-robots', '0'], '--num-robots'),
+    (['--map', 'simple_case', '--baseline', 'random', '--horizon', '0'], '--horizon'),
+    (['--map', 'simple_case', '--policy', '/no/such/file.pt'], 'no such checkpoint'),
+    (['--map', 'office', '--baseline', 'exact'], 'stationary targets only'),
+    (['--map', 'simple_case', '--baseline', 'random', '--frobnicate'], 'unrecognized'),
+])
+def test_cli_bad_input_one_line_exit_2(capsys, argv, needle):
+    rc, out, err = run(argv, capsys)
+    assert rc == 2 and needle in err and err.count('\n') == 1 and 'Traceback' not in err and out == ''
+
+
+def test_cli_garbage_checkpoint(capsys, tmp_path):
+    f = tmp_path / 'bad.pt'
+    f.write_bytes(b'not a checkpoint')
+    rc, out, err = run(['--map', 'simple_case', '--policy', str(f)], capsys)
+    assert rc == 2 and err.count('\n') == 1 and 'Traceback' not in err
+
+
+def test_cli_bad_map_file(capsys, tmp_path):
+    f = tmp_path / 'm.yaml'
+    f.write_text('format: stage_topo_map\nversion: 1\nname: [unclosed\n')
+    rc, _, err = run(['--map', str(f), '--baseline', 'random'], capsys)
+    assert rc == 2 and str(f) in err and err.count('\n') == 1
+
+
+def test_module_subprocess():
+    r = subprocess.run([sys.executable, '-m', 'stage_planner.evaluate', '--map', 'lab_demo', '--baseline',
+                        'optimistic', '--episodes', '40', '--json'], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and KEYS <= set(json.loads(r.stdout))
+    r = subprocess.run([sys.executable, '-m', 'stage_planner.evaluate', '--map', 'lab_demo'],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.count('\n') == 1 and 'Traceback' not in r.stderr
