@@ -83,6 +83,30 @@ def test_robot_goal_target_and_belief(view):
         view.set_belief(np.ones(3))
 
 
+@pytest.mark.parametrize('name', ['simple_case', 'lab_demo', 'office', 'museum'])
+def test_every_shipped_map_builds_valid_marker_messages(name):
+    pytest.importorskip('visualization_msgs')
+    from builtin_interfaces.msg import Time
+    from visualization_msgs.msg import Marker
+
+    from topo_map.map_server_node import to_marker
+    topo = load_map(name)
+    view = mk.MapView(topo)
+    for e in topo.vulnerable:
+        view.apply_edge_status(EdgeStatus(e, 'blocked', 'x', 0.0))
+    ds = mk.build_markers(view)
+    msgs = [to_marker(d, topo.frame_id, Time()) for d in ds]
+    assert len({(m.ns, m.id) for m in msgs}) == len(msgs)              # ids unique per namespace
+    assert sum(m.type == Marker.TEXT_VIEW_FACING and m.ns == 'node_ids' for m in msgs) == topo.num_nodes
+    for m in msgs:
+        assert np.isfinite([m.scale.x, m.pose.position.x, m.pose.position.y]).all()
+        size = m.scale.z if m.type == Marker.TEXT_VIEW_FACING else m.scale.x   # text uses scale.z only
+        assert m.action == Marker.DELETE or size > 0
+        assert not m.colors or len(m.colors) == len(m.points)
+        if m.ns == 'vulnerable_edges':
+            assert (m.color.r, m.color.g) == pytest.approx(mk.BLOCKED_RED[:2])
+
+
 # --------------------------------------------------------------------------- node over DDS
 def run_server(args, timeout=20):
     return subprocess.run(SERVER + args, capture_output=True, text=True, timeout=timeout)
