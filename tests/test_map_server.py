@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from stage_msgs_py.codec import EdgeStatus, RobotState, TargetFound
+from stage_msgs_py.codec import EdgeStatus, MissionStatus, RobotState, TargetFound
 from topo_map import markers as mk
 from topo_map.loader import load_map, parse_map
 
@@ -39,6 +39,9 @@ def test_markers_cover_map(view):
     assert len([m for m in ms if m['ns'] == 'vulnerable_edges']) == len(topo.vulnerable)
     assert len([m for m in ms if m['ns'] == 'robots']) == 2
     assert mk.find_marker(ms, 'target', 0)['action'] == 'DELETE'
+    assert mk.find_marker(ms, 'mission', 0)['action'] == 'DELETE'
+    view.apply_mission_status(MissionStatus('captured', 4, 4, ['robot1', 'robot2'], 1.0))
+    assert mk.find_marker(mk.build_markers(view), 'mission', 0)['text'] == 'mission captured, step 4, capture time 4'
     for m in ms:
         assert 'colors' not in m or len(m['colors']) == len(m['points'])
 

@@ -1,9 +1,9 @@
 """``topo-map-server``: serves a STAGE map on ROS 2 and draws the team state in RViz.
 
 Node ``map_server``. Publishes the map YAML (canonical, after overrides) once on ``/stage/map``
-(transient local: late joiners get it), listens to ``/stage/edge_status``, ``/stage/robot_state``
-and ``/stage/target_found`` (each payload validated by stage_msgs_py and against the map; a
-reject logs a throttled warning and changes nothing), and publishes a ``MarkerArray`` on
+(transient local: late joiners get it), listens to ``/stage/edge_status``, ``/stage/robot_state``,
+``/stage/target_found`` and ``/stage/mission_status`` (each payload validated by stage_msgs_py
+and against the map; a reject logs a throttled warning and changes nothing), and publishes a ``MarkerArray`` on
 ``/stage/markers`` at ``publish_rate_hz`` (content: :mod:`topo_map.markers`).
 
 Parameters (:class:`MapServerConfig`; defaults from ``config/map_server.yaml``, overridable with
@@ -158,6 +158,7 @@ class MapServer(Node):
             make_subscription(self, 'edge_status', self._changed(self.view.apply_edge_status), topo=topo),
             make_subscription(self, 'robot_state', self._changed(self.view.apply_robot_state), topo=topo),
             make_subscription(self, 'target_found', self._changed(self.view.apply_target_found), topo=topo),
+            make_subscription(self, 'mission_status', self._changed(self.view.apply_mission_status), topo=topo),
         ]
         self.timer = self.create_timer(1.0 / self.cfg.publish_rate_hz, self.publish_markers)
         self.publish_markers()

@@ -18,7 +18,8 @@ Namespaces: ``nodes`` (one SPHERE_LIST, coloured by the target belief, default =
 edges; red segment if a watchdog reported one blocked), ``vulnerable_edges`` (one LINE_LIST per
 vulnerable edge, id = its row in ``topo.edges``: unknown = grey dashes, passable = green,
 blocked = red), ``robots`` / ``robot_labels`` / ``robot_goals`` (id = robot index in the map),
-``target`` (a cube where a robot reported the target; DELETE while none).
+``target`` (a cube where a robot reported the target; DELETE while none), ``mission`` (one text
+above the map: mission state and step, from MissionStatus; DELETE while none).
 """
 from __future__ import annotations
 
@@ -64,6 +65,7 @@ class MapView:
         self.target: Optional[Tuple[str, int]] = None            # (robot, node id) of a TargetFound
         self.belief: np.ndarray = topo.prior_vector()            # [n] over dense indices
         self.belief_is_prior = True
+        self.mission: Optional[str] = None                       # one-line mission summary
 
     # -- updates (messages from stage_msgs_py.codec, already checked against the map) ---------
     def apply_edge_status(self, msg) -> None:
@@ -74,6 +76,10 @@ class MapView:
 
     def apply_target_found(self, msg) -> None:
         self.target = (msg.robot, msg.node)
+
+    def apply_mission_status(self, msg) -> None:
+        self.mission = f'mission {msg.state}, step {msg.step}' + (
+            f', capture time {msg.capture_time}' if msg.capture_time is not None else '')
 
     def set_belief(self, belief) -> None:
         """Hook for a broadcast target belief: ``[n]`` non-negative over dense indices (normalised here)."""
@@ -191,6 +197,15 @@ def build_markers(view: MapView) -> List[dict]:
     else:
         target.update(action='DELETE', pose=(0.0, 0.0, 0.0))
     out.append(target)
+
+    x0, y1 = pos[:, 0].min(), pos[:, 1].max()
+    mission = {'ns': 'mission', 'id': 0, 'type': 'TEXT_VIEW_FACING', 'scale': (0.0, 0.0, 1.5 * size['text']),
+               'color': TEXT_WHITE, 'pose': (float(x0), float(y1 + 4 * size['text']), size['z_text'])}
+    if view.mission is not None:
+        mission.update(action='ADD', text=view.mission)
+    else:
+        mission.update(action='DELETE')
+    out.append(mission)
     return out
 
 
