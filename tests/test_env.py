@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from topo_map.belief import transition_matrix
-from topo_map.graph_state import EdgeStatus, GraphState
+from topo_map.graph_state import EdgeStatus, GraphState, all_pairs_hops
 from topo_map.loader import ScenarioOverrides, load_map, map_from_dict, map_to_dict
 from stage_planner.env import EnvConfig, Knowledge, Scenario, SearchEnv, TeamKnowledge
 from stage_planner.observation import MapStatic
@@ -281,6 +281,8 @@ def test_env_belief_matches_topo_map_reference():
             assert np.allclose(tbs[b].b, env.knowledge.belief[b], atol=1e-12)
             assert np.array_equal(gs[b].status, env.knowledge.status[b])
             assert np.array_equal(gs[b].dist, env.knowledge.dist[b])
+            assert np.array_equal(all_pairs_hops(topo.num_nodes, gs[b].pairs, gs[b].status != EdgeStatus.BLOCKED),
+                                  env.knowledge.dist_opt[b])
             checked += 1
     assert checked > 50
 

@@ -110,14 +110,19 @@ class Knowledge:
                     removed = removed or old == PASSABLE
                     blocked = True
                 changes.append((b, e, new == PASSABLE))
-            if blocked:
-                self._remove_optimistic(b)
-            if removed:  # an edge left G_t (watchdog): recompute; its mediators go inactive via status
-                self.dist[b] = hop_distances(self.static.n, self.static.pairs, st == PASSABLE)
-            for e in added:
-                p, q = self.static.pairs[e]
-                if not removed:
-                    self._add_edge(b, int(p), int(q))
+            if blocked:   # the optimistic graph lost edges
+                self.dist_opt[b] = self._distances('opt', st != BLOCKED)
+            if added or removed:
+                usable = st == PASSABLE
+                hit = self._cache_get('g', usable)
+                if hit is not None:
+                    self.dist[b] = hit
+                elif removed:  # an edge left G_t (watchdog): recompute; its mediators go inactive via status
+                    self.dist[b] = self._distances('g', usable)
+                else:
+                    for e in added:
+                        self._add_edge(b, int(self.static.pairs[e, 0]), int(self.static.pairs[e, 1]))
+                    self._cache_put('g', usable, self.dist[b])
             for e in added:
                 m = self._med_of_edge.get(e)
                 if m is None or before is None:
@@ -157,8 +162,25 @@ class Knowledge:
         via = np.minimum(d[:, [p]] + 1.0 + d[[q], :], d[:, [q]] + 1.0 + d[[p], :])
         np.minimum(d, via, out=d)
 
-    def _remove_optimistic(self, b: int) -> None:
-        self.dist_opt[b] = hop_distances(self.static.n, self.static.pairs, self.status[b] != BLOCKED)
+    # Distances depend only on the set of usable edges, and maps have few vulnerable edges, so the
+    # same sets recur across episodes: cache them on the MapStatic (bounded to ~64 MB).
+    def _cache_get(self, kind: str, usable: np.ndarray):
+        return self.static.dist_cache.get((kind, usable.tobytes()))
+
+    def _cache_put(self, kind: str, usable: np.ndarray, d: np.ndarray) -> None:
+        cache, n = self.static.dist_cache, self.static.n
+        if len(cache) >= max(4, (64 << 20) // (8 * n * n + 1)):
+            cache.pop(next(iter(cache)))                          # drop the oldest entry
+        d = d.copy()
+        d.flags.writeable = False
+        cache[(kind, usable.tobytes())] = d
+
+    def _distances(self, kind: str, usable: np.ndarray) -> np.ndarray:
+        hit = self._cache_get(kind, usable)
+        if hit is None:
+            hit = hop_distances(self.static.n, self.static.pairs, usable)
+            self._cache_put(kind, usable, hit)
+        return hit
 
     def _predict(self, bel: np.ndarray, status: np.ndarray) -> np.ndarray:
         """``[K, n]`` b @ Γ(knowledge) for K episodes (vectorised topo_map.belief.transition_matrix)."""
@@ -282,7 +304,7 @@ class SearchEnv:
 
     After :meth:`reset`: ``knowledge`` (:class:`Knowledge`), ``truth [B, E]`` bool true passability,
     ``target [B]`` true target node, ``done [B]``, ``captured [B]``, ``capture_time [B]`` (-1 while
-    running), ``static`` (:class:`MapStatic`).
+    running), ``reset_reveals`` (reveals made at t = 0), ``static`` (:class:`MapStatic`).
     """
 
     def __init__(self, topo: TopoMap, config: EnvConfig = EnvConfig()):
@@ -319,7 +341,7 @@ class SearchEnv:
         starts = s.robot_starts if sc.robot_starts is None else np.asarray(sc.robot_starts, np.int64)
         self.truth, self.target = truth, target.astype(np.int64)
         self.knowledge = k = Knowledge(s, np.broadcast_to(starts, (B, s.N)), self.config.delta)
-        self._reveal(np.ones(B, bool))
+        self.reset_reveals = self._reveal(np.ones(B, bool))   # (episode, edge, passable) seen at t = 0
         k.observe_start()
         self.captured = (k.positions == self.target[:, None]).any(axis=1)
         self.done = self.captured.copy()

@@ -46,7 +46,7 @@ Raw knowledge is passed through for rule-based planners: ``status``, ``belief``,
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
@@ -66,36 +66,54 @@ def hop_distances(n: int, pairs: np.ndarray, usable: np.ndarray,
                   sources: Optional[np.ndarray] = None) -> np.ndarray:
     """``[S, n]`` float64 hop distances from ``sources`` (default all nodes) over the usable edges.
 
-    Vectorised BFS over all sources at once (one numpy pass per BFS level): used for G_0, the
-    optimistic graph, and recomputation after an edge leaves a graph. inf = unreachable.
+    Bit-parallel BFS from all sources at once: per node a bitset over sources (uint64 words), one
+    gather + OR-reduce over half-edges per BFS level; each node's level is kept bit-sliced and decoded
+    once at the end (all pairs on a 2000-node grid: well under a second). Used for G_0, the optimistic
+    graph and recomputation after an edge leaves a graph. inf = unreachable.
     """
-    src_nodes = np.arange(n) if sources is None else np.asarray(sources, dtype=np.int64)
-    S = len(src_nodes)
-    dist = np.full((S, n), np.inf)
-    dist[np.arange(S), src_nodes] = 0.0
+    src = np.arange(n) if sources is None else np.asarray(sources, dtype=np.int64).reshape(-1)
+    S = len(src)
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
-    use = np.asarray(usable, dtype=bool)
-    if S == 0 or not use.any():
+    use = np.asarray(usable, dtype=bool).reshape(-1)
+    if S == 0 or n == 0 or not use.any():
+        dist = np.full((S, n), np.inf)
+        dist[np.arange(S), src] = 0.0
         return dist
     a, b = pairs[use, 0], pairs[use, 1]
-    tail = np.concatenate([a, b])  # directed half-edges tail -> head
+    tail = np.concatenate([a, b])                                # directed half-edges tail -> head
     head = np.concatenate([b, a])
     order = np.argsort(head, kind='stable')
     tail, head = tail[order], head[order]
     heads, starts = np.unique(head, return_index=True)
-    reached = np.isfinite(dist)
+    W = (S + 63) // 64
+    reached = np.zeros((n, W), np.uint64)                        # reached[v] = sources that reached v
+    j = np.arange(S)
+    np.bitwise_or.at(reached, (src, j // 64), np.left_shift(np.uint64(1), (j % 64).astype(np.uint64)))
+    planes = [np.zeros_like(reached) for _ in range(max(1, int(n).bit_length()))]  # bits of the level
     frontier = reached.copy()
     level = 0
-    while frontier.any():
+    while True:
         level += 1
-        hit = np.logical_or.reduceat(frontier[:, tail], starts, axis=1)  # [S, len(heads)]
         new = np.zeros_like(reached)
-        new[:, heads] = hit
+        new[heads] = np.bitwise_or.reduceat(frontier[tail], starts, axis=0)
         new &= ~reached
-        dist[new] = level
+        if not new.any():
+            break
         reached |= new
         frontier = new
-    return dist
+        for k, plane in enumerate(planes):
+            if level >> k & 1:
+                plane |= new
+
+    def unpack(x):  # [n, W] uint64 -> [n, S] bool (little-endian bit order within each word)
+        return np.unpackbits(x.view(np.uint8), axis=1, bitorder='little')[:, :S]
+
+    dist_t = np.zeros((n, S))
+    for k, plane in enumerate(planes):
+        if plane.any():
+            dist_t += unpack(plane) * float(1 << k)
+    dist_t[unpack(reached) == 0] = np.inf
+    return np.ascontiguousarray(dist_t.T)
 
 
 # --------------------------------------------------------------------------- static map view
@@ -110,7 +128,7 @@ class MapStatic:
     edges in edge order), M = 2V, mediator_edge [M] (edge row of each mediator slot),
     mediator_anchor [M] (endpoint p for slot 2j, q for slot 2j+1), robot_starts [N],
     dist_base [n, n] (hops on G_0: non-vulnerable edges only), dist_full [n, n] (all edges),
-    motion (target motion model name), map_name, map_hash.
+    motion (target motion model name), map_name, map_hash, motion_matrix [n, n] (model 'matrix').
     """
 
     n: int
@@ -138,6 +156,8 @@ class MapStatic:
     map_name: str
     map_hash: str
     motion_matrix: Optional[np.ndarray] = None
+    # distances per usable-edge set, shared by every Knowledge on this map (see env.Knowledge)
+    dist_cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def from_topo(cls, topo: TopoMap) -> 'MapStatic':
@@ -222,6 +242,13 @@ class Obs:
         return self.positions.shape[1]
 
 
+def _distances_by_status(static: MapStatic, usable: np.ndarray) -> np.ndarray:
+    """``[B, n, n]`` hop distances for ``usable [B, E]``, one BFS per distinct row."""
+    rows, inv = np.unique(usable, axis=0, return_inverse=True)
+    d = np.stack([hop_distances(static.n, static.pairs, r) for r in rows])
+    return d[inv.reshape(-1)]
+
+
 def build_observation(static: MapStatic, status: np.ndarray, positions: np.ndarray, belief: np.ndarray,
                       t: np.ndarray, mediators: np.ndarray, dist: Optional[np.ndarray] = None,
                       dist_opt: Optional[np.ndarray] = None) -> Obs:
@@ -241,9 +268,9 @@ def build_observation(static: MapStatic, status: np.ndarray, positions: np.ndarr
                          f'belief {bel.shape}, t {tt.shape}, mediators {mediators.shape} for n={n}, E={E}, M={M}')
     passable = st == PASSABLE
     if dist is None:
-        dist = np.stack([hop_distances(n, static.pairs, passable[b]) for b in range(B)])
+        dist = _distances_by_status(static, passable)
     if dist_opt is None:
-        dist_opt = np.stack([hop_distances(n, static.pairs, st[b] != BLOCKED) for b in range(B)])
+        dist_opt = _distances_by_status(static, st != BLOCKED)
 
     # ---- per-node team features
     md = max(static.max_degree, 1)
