@@ -28,6 +28,7 @@ setup(
             'stage-exact = stage_planner.exact:main',
             'stage-planner = stage_planner.planner_node:main',
             'stage-bringup = stage_planner.bringup:main',
+            'stage-lab-demo = stage_planner.lab_demo:main',
         ],
     },
 )
