@@ -125,3 +125,25 @@ def test_module_subprocess():
     r = subprocess.run([sys.executable, '-m', 'stage_planner.evaluate', '--map', 'lab_demo'],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.count('\n') == 1 and 'Traceback' not in r.stderr
+
+
+def _untrained_checkpoint(tmp_path, topo):
+    ckpt = pytest.importorskip('stage_planner.checkpoint')
+    from stage_planner.actor import Actor, ActorConfig
+    from stage_planner.observation import F_SELF, F_TEAM
+    actor = Actor(ActorConfig(f_team=F_TEAM, f_self=F_SELF, num_robots=len(topo.scenario.robots),
+                              horizon=topo.scenario.horizon))
+    path = str(tmp_path / 'untrained.pt')
+    ckpt.save_policy(path, actor, topo)
+    return path
+
+
+def test_cli_policy_checkpoint(capsys, tmp_path):
+    path = _untrained_checkpoint(tmp_path, load_map('simple_case'))
+    rc, out, err = run(['--map', 'simple_case', '--policy', path, '--episodes', '16', '--batch', '8', '--json'],
+                       capsys)
+    assert rc == 0, err
+    d = json.loads(out)
+    assert d['policy_file'] == path and d['episodes'] == 16 and 0 < d['mean_capture_time'] <= 20
+    rc, out, err = run(['--map', 'lab_demo', '--policy', path, '--episodes', '4'], capsys)   # other map
+    assert rc == 2 and err.count('\n') == 1 and 'Traceback' not in err and out == ''
