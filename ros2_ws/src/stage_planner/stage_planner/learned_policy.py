@@ -21,9 +21,38 @@ from .policy import masked_argmax, sample_masked
 OBS_KEYS = ('team_feat', 'self_feat', 'adj', 'lr_adj', 'action_nodes', 'action_mask', 'positions', 't')
 
 
+EXTRA_TEAM = 3   # belief-distance features appended to team_feat (see :func:`belief_distance_features`)
+
+
+def belief_distance_features(obs: Obs) -> np.ndarray:
+    """``[B, n, EXTRA_TEAM]`` float32 per-node features added by the learning core (adapter on top of
+    OBS_VERSION 1; documented here because the observation module does not carry them):
+
+    0. expected hop distance from v to the target under the belief, on G_t:
+       ``sum_u b(u) min(d(v, u), n) / n`` (unreachable counts n);
+    1. the same on the optimistic graph (unknown edges passable);
+    2. optimistic hop distance from v to the nearest node with belief mass, / n.
+
+    Why: the k-hop GAT sees only k hops, so on a long corridor both neighbours of a robot look
+    identical; these features break that symmetry (which way the belief mass lies) for any map size.
+    """
+    n = obs.belief.shape[1]
+    b = obs.belief.astype(np.float64)
+    d = np.minimum(obs.dist, n) / n                                 # [B, n, n], inf -> 1
+    do = np.minimum(obs.dist_opt, n) / n
+    out = np.empty(b.shape + (EXTRA_TEAM,), np.float32)
+    out[..., 0] = np.einsum('bvu,bu->bv', d, b)
+    out[..., 1] = np.einsum('bvu,bu->bv', do, b)
+    out[..., 2] = np.where(b[:, None, :] > 0, do, 1.0).min(axis=2)
+    return out
+
+
 def obs_tensors(obs: Obs) -> Dict[str, torch.Tensor]:
-    """The arrays the networks read, as torch tensors (zero-copy where possible)."""
-    return {k: torch.from_numpy(np.ascontiguousarray(getattr(obs, k))) for k in OBS_KEYS}
+    """The arrays the networks read, as torch tensors. ``team_feat`` gets the
+    :func:`belief_distance_features` appended: ``[B, n, F_TEAM + EXTRA_TEAM]``."""
+    out = {k: torch.from_numpy(np.ascontiguousarray(getattr(obs, k))) for k in OBS_KEYS}
+    out['team_feat'] = torch.from_numpy(np.concatenate([obs.team_feat, belief_distance_features(obs)], -1))
+    return out
 
 
 def actor_args(ot: Dict[str, torch.Tensor]):

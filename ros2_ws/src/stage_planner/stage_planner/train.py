@@ -1,0 +1,432 @@
+"""``stage-train``: STAGE's entropy-regularised counterfactual policy gradient (Algorithm 1, Eqs. 8-13).
+
+One *update* = roll out ``B`` episodes synchronously with the current stochastic actors
+(:class:`stage_planner.env.SearchEnv`), then
+
+* critic (Eq. 9): ``critic_steps`` full-batch steps on ``(Q_tot(s_t, a_t) - y_t)^2`` with the
+  one-step TD target ``y_t = r~_t + gamma * Q_tgt(s_{t+1}, a_{t+1})`` (SARSA: the next joint action
+  actually taken, an unbiased sample of Eq. 9's sum over a_{t+1}; 0 after the episode ends; the
+  horizon is part of the state through psi(t), so time-outs are true terminals).
+  ``td_lambda > 0`` replaces it by the TD(lambda) return over the same target critic.
+  ``Q_tgt`` is a Polyak-averaged copy of the critic (rate ``target_tau``).
+* reward ``r~_t = reward_scale * (r_t + lambda_info * r_info_t)`` with ``r_t = -1`` per move and
+  ``r_info_t`` = sum over the vulnerable edges revealed by that step of the binary entropy (bits)
+  of their prior passability: the information the team gained about the topology (1 bit for a
+  p = 0.5 edge, 0 for an edge whose status was certain).
+* actor (Eqs. 10-13): per robot i, ``A_i = Q(s, a) - sum_u pi_i(u) Q(s, (u, a^-i))`` from
+  :meth:`stage_planner.critic.Critic.counterfactual_q`; advantages standardised over the batch;
+  loss ``-mean[(A_i - beta log pi_i(a_i)).detach() * log pi_i(a_i)]`` (Eq. 13, sampled form;
+  ``entropy_estimator='analytic'`` uses ``-A log pi - beta H(pi)``, the same expected gradient).
+  ``counterfactual=False`` (ablation): ``A_i = Q_tot(s, a)`` — no baseline, only divided by its
+  batch std (no centring, which would be a baseline again). ``entropy_reg=False``: beta = 0.
+* every ``eval_every`` updates the greedy policy is evaluated on a fixed set of episodes (same seed
+  each time, so evaluations are comparable) and the best actor is kept; the output is the best.
+
+Output: FILE.pt (actor state_dict + metadata, :mod:`stage_planner.checkpoint`), FILE.json (model
+card), FILE.curve.csv and FILE.curve.png (greedy mean capture time vs updates/episodes).
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Dict, List, Optional
+
+import numpy as np
+import torch
+from torch import nn
+
+from topo_map.loader import MapError, ScenarioOverrides, load_map
+
+from .actor import Actor, ActorConfig, masked_entropy
+from .critic import Critic, CriticConfig, counterfactual_baseline
+from .encoder import EncoderConfig
+from .env import EnvConfig, SearchEnv
+from .learned_policy import EXTRA_TEAM, LearnedPolicy, blind_observation, obs_tensors
+from .observation import F_SELF, F_TEAM, MapStatic
+from .train_config import ConfigError, TrainConfig
+
+
+# --------------------------------------------------------------------------- models
+def build_models(cfg: TrainConfig, static: MapStatic):
+    """Actor and critic with separate encoders (same encoder hyperparameters)."""
+    def enc():
+        return EncoderConfig(hidden=cfg.hidden, heads=cfg.heads, k_hops=cfg.k_hops,
+                             bi_scale=cfg.bi_scale, long_range=cfg.long_range)
+    actor = Actor(ActorConfig(f_team=F_TEAM + EXTRA_TEAM, f_self=F_SELF, num_robots=static.N, horizon=static.T,
+                              time_dim=cfg.time_dim, head_hidden=cfg.head_hidden, encoder=enc()))
+    critic = Critic(CriticConfig(f_team=F_TEAM + EXTRA_TEAM, num_robots=static.N, horizon=static.T,
+                                 time_dim=cfg.time_dim, head_hidden=2 * cfg.head_hidden, encoder=enc()))
+    return actor, critic
+
+
+def _param_groups(module: nn.Module, lr_head: float, lr_enc: float):
+    enc = [p for n, p in module.named_parameters() if n.startswith('encoder.')]
+    rest = [p for n, p in module.named_parameters() if not n.startswith('encoder.')]
+    return [{'params': rest, 'lr': lr_head}, {'params': enc, 'lr': lr_enc}]
+
+
+def binary_entropy_bits(p: np.ndarray) -> np.ndarray:
+    p = np.clip(np.asarray(p, dtype=np.float64), 1e-12, 1 - 1e-12)
+    return -(p * np.log2(p) + (1 - p) * np.log2(1 - p))
+
+
+# --------------------------------------------------------------------------- evaluation
+@dataclass
+class GreedyEval:
+    mean: float
+    ci95: float
+    episodes: int
+    capture_rate: float
+
+
+def greedy_eval(topo, policy, episodes: int, seed: int, batch: int = 2000) -> GreedyEval:
+    """Mean capture time of ``policy`` (greedy) over ``episodes`` fresh episodes (T if uncaptured)."""
+    times, caps = [], []
+    left, k = episodes, 0
+    rng = np.random.default_rng(seed)
+    while left > 0:
+        b = min(batch, left)
+        env = SearchEnv(topo, EnvConfig(batch_size=b, seed=seed * 1000 + k))
+        obs = env.reset()
+        while not env.done.all():
+            obs, _, _, _ = env.step(policy.act(obs, rng, greedy=True))
+        times.append(env.capture_time.copy())
+        caps.append(env.captured.copy())
+        left -= b
+        k += 1
+    t = np.concatenate(times).astype(np.float64)
+    ci = 1.96 * t.std(ddof=1) / math.sqrt(len(t)) if len(t) > 1 else float('nan')
+    return GreedyEval(float(t.mean()), float(ci), len(t), float(np.concatenate(caps).mean()))
+
+
+# --------------------------------------------------------------------------- trainer
+class Trainer:
+    """Holds models, optimisers and the env; :meth:`update` runs one rollout + learning step."""
+
+    def __init__(self, cfg: TrainConfig, topo):
+        self.cfg, self.topo = cfg, topo
+        torch.manual_seed(cfg.seed)
+        self.env = SearchEnv(topo, EnvConfig(batch_size=cfg.batch_episodes, seed=cfg.seed))
+        self.static = self.env.static
+        self.actor, self.critic = build_models(cfg, self.static)
+        self.target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.opt_a = torch.optim.Adam(_param_groups(self.actor, cfg.lr_actor, cfg.lr_encoder))
+        self.opt_c = torch.optim.Adam(_param_groups(self.critic, cfg.lr_critic, cfg.lr_encoder))
+        self.gen = torch.Generator().manual_seed(cfg.seed + 1)
+        self.info_bits = binary_entropy_bits(self.static.prior)          # [E]
+        self.episodes_done = 0
+
+    # ---- rollout --------------------------------------------------------
+    def _view(self, obs):
+        return blind_observation(self.static, obs) if self.cfg.structure_blind else obs
+
+    @torch.no_grad()
+    def rollout(self) -> Dict[str, torch.Tensor]:
+        """Returns a dict of ``[S, B, ...]`` tensors (S = steps until all B episodes ended)."""
+        env, cfg = self.env, self.cfg
+        obs = env.reset()
+        steps: List[Dict[str, torch.Tensor]] = []
+        while not env.done.all():
+            live = torch.from_numpy(~env.done)
+            ot = obs_tensors(self._view(obs))
+            logits = self.actor(ot['team_feat'], ot['self_feat'], ot['adj'], ot['lr_adj'],
+                                ot['action_nodes'], ot['action_mask'], ot['positions'], ot['t'])
+            probs = torch.softmax(logits, -1)
+            B, N, A = probs.shape
+            a = torch.multinomial(probs.view(B * N, A), 1, generator=self.gen).view(B, N)
+            obs, rew, _, info = env.step(a.numpy())
+            r_info = np.zeros(B)
+            for b, e, _ok in info['reveals']:
+                r_info[b] += self.info_bits[e]
+            ot['actions'] = a
+            ot['live'] = live
+            ot['reward'] = torch.from_numpy(rew.astype(np.float32))
+            ot['r_info'] = torch.from_numpy(r_info.astype(np.float32))
+            steps.append(ot)
+        self.episodes_done += env.B
+        out = {k: torch.stack([s[k] for s in steps]) for k in steps[0]}
+        out['capture_time'] = torch.from_numpy(env.capture_time.astype(np.float32))
+        return out
+
+    # ---- learning -------------------------------------------------------
+    @staticmethod
+    def _flat(ro: Dict[str, torch.Tensor], idx: torch.Tensor):
+        """Rows ``idx`` of the flattened ``[S*B]`` grid (the live transitions only)."""
+        keys = ('team_feat', 'adj', 'lr_adj', 'positions', 'action_nodes', 't', 'self_feat',
+                'action_mask', 'actions')
+        return {k: ro[k].flatten(0, 1)[idx] for k in keys}
+
+    def _critic_q(self, critic, f):
+        return critic.q_value(f['team_feat'], f['adj'], f['lr_adj'], f['positions'], f['action_nodes'],
+                              f['t'], f['actions'])
+
+    def td_targets(self, ro, f, idx) -> torch.Tensor:
+        """TD targets of the live rows ``idx`` (Eq. 9, or TD(lambda) with ``td_lambda > 0``)."""
+        cfg = self.cfg
+        S, B = ro['live'].shape
+        live = ro['live'].float()
+        r = cfg.reward_scale * (ro['reward'] + cfg.info_weight() * ro['r_info']) * live
+        with torch.no_grad():
+            q = torch.zeros(S * B)
+            q[idx] = self._critic_q(self.target, f)
+            q = q.view(S, B)
+        cont = torch.zeros(S, B)
+        cont[:-1] = live[1:]                          # next state exists and is not terminal
+        boot = torch.zeros(S, B)
+        boot[:-1] = q[1:]
+        if cfg.td_lambda <= 0:
+            y = r + cfg.gamma * cont * boot
+        else:
+            y = torch.zeros(S, B)
+            g = torch.zeros(B)
+            for t in range(S - 1, -1, -1):
+                g = r[t] + cfg.gamma * cont[t] * ((1 - cfg.td_lambda) * boot[t] + cfg.td_lambda * g)
+                y[t] = g
+        return y.flatten()[idx]
+
+    def update(self, k: int) -> Dict[str, float]:
+        cfg = self.cfg
+        ro = self.rollout()
+        idx = ro['live'].flatten().nonzero().squeeze(-1)
+        f = self._flat(ro, idx)
+        # ---- critic (target computed once per update from the Polyak target critic)
+        y = self.td_targets(ro, f, idx)
+        c_loss = torch.tensor(0.0)
+        for _ in range(cfg.critic_steps):
+            q = self._critic_q(self.critic, f)
+            c_loss = ((q - y) ** 2).mean()
+            self.opt_c.zero_grad()
+            c_loss.backward()
+            nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+            self.opt_c.step()
+        with torch.no_grad():
+            for pt, p in zip(self.target.parameters(), self.critic.parameters()):
+                pt.lerp_(p, cfg.target_tau)
+        stats = {'critic_loss': float(c_loss.detach()), 'capture_time': float(ro['capture_time'].mean())}
+        if k < cfg.critic_warmup:
+            return stats
+        # ---- actor
+        beta = cfg.beta(k)
+        logits = self.actor(f['team_feat'], f['self_feat'], f['adj'], f['lr_adj'], f['action_nodes'],
+                            f['action_mask'], f['positions'], f['t'])
+        logp = torch.log_softmax(logits, -1)                                   # [SB, N, A]
+        logp_a = logp.gather(-1, f['actions'].unsqueeze(-1)).squeeze(-1)      # [SB, N]
+        with torch.no_grad():
+            q_cf = self.critic.counterfactual_q(f['team_feat'], f['adj'], f['lr_adj'], f['positions'],
+                                                f['action_nodes'], f['t'], f['actions'])
+            q_a = q_cf.gather(-1, f['actions'].unsqueeze(-1)).squeeze(-1)     # [SB, N]
+            m = torch.ones_like(q_a, dtype=torch.bool)
+            if cfg.counterfactual:
+                adv = q_a - counterfactual_baseline(q_cf, logp)
+                if cfg.normalize_adv:
+                    adv = (adv - adv[m].mean()) / (adv[m].std() + 1e-6)
+            else:
+                adv = q_a
+                if cfg.normalize_adv:
+                    adv = adv / (adv[m].std() + 1e-6)
+        mf = m.float()
+        if cfg.entropy_estimator == 'eq13':
+            coef = (adv - beta * logp_a).detach()
+            a_loss = -(coef * logp_a * mf).sum() / mf.sum()
+        else:
+            ent = masked_entropy(logp, f['action_mask'])
+            a_loss = -((adv * logp_a + beta * ent) * mf).sum() / mf.sum()
+        self.opt_a.zero_grad()
+        a_loss.backward()
+        nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
+        self.opt_a.step()
+        with torch.no_grad():
+            ent = masked_entropy(logp, f['action_mask']).mean()
+        stats.update(actor_loss=float(a_loss.detach()), beta=beta, entropy=float(ent))
+        return stats
+
+    def policy(self) -> LearnedPolicy:
+        return LearnedPolicy(self.actor, self.static, self.cfg.structure_blind)
+
+
+def train(cfg: TrainConfig, topo, progress: bool = True, log=print) -> dict:
+    """Run training; returns ``{'trainer', 'best_state', 'best_eval', 'curve', 'wall_time'}``."""
+    torch.set_num_threads(max(1, cfg.threads))
+    t0 = time.time()
+    tr = Trainer(cfg, topo)
+    eval_seed = 10_000 + cfg.seed
+    curve = []
+    best_state, best = None, None
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=cfg.updates, desc='stage-train', unit='upd', file=sys.stderr)
+
+    def do_eval(k):
+        nonlocal best_state, best
+        ev = greedy_eval(topo, tr.policy(), cfg.eval_episodes, eval_seed)
+        tr.actor.train()
+        curve.append({'update': k, 'episodes': tr.episodes_done, 'mean_capture_time': ev.mean,
+                      'ci95': ev.ci95, 'wall_s': time.time() - t0})
+        if best is None or ev.mean < best.mean - 1e-9:
+            best, best_state = ev, copy.deepcopy(tr.actor.state_dict())
+        if bar is None:
+            log(f'update {k}: episodes {tr.episodes_done}, greedy mean capture time {ev.mean:.3f} '
+                f'(capture rate {ev.capture_rate:.3f}), wall {time.time() - t0:.0f} s')
+        return ev
+
+    do_eval(0)
+    k = 0
+    for k in range(cfg.updates):
+        st = tr.update(k)
+        if (k + 1) % cfg.eval_every == 0 or k + 1 == cfg.updates:
+            ev = do_eval(k + 1)
+            st['greedy'] = ev.mean
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix({kk: f'{v:.3g}' for kk, v in st.items() if kk in ('capture_time', 'greedy', 'entropy', 'critic_loss')})
+        if (time.time() - t0) / 60 > cfg.max_minutes:
+            if (k + 1) % cfg.eval_every:
+                do_eval(k + 1)
+            log(f'stage-train: stopping after {k + 1} updates (max_minutes={cfg.max_minutes})')
+            break
+    if bar is not None:
+        bar.close()
+    tr.actor.load_state_dict(best_state)
+    return {'trainer': tr, 'best_state': best_state, 'best_eval': best, 'curve': curve,
+            'wall_time': time.time() - t0, 'updates_run': k + 1}
+
+
+# --------------------------------------------------------------------------- outputs
+def write_curve(curve: List[dict], base: str, title: str, optimum: Optional[float] = None) -> None:
+    import csv
+    with open(base + '.curve.csv', 'w', newline='') as f:
+        w = csv.DictWriter(f, fieldnames=['update', 'episodes', 'mean_capture_time', 'ci95', 'wall_s'])
+        w.writeheader()
+        for row in curve:
+            w.writerow({k: (f'{v:.4f}' if isinstance(v, float) else v) for k, v in row.items()})
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ep = [r['episodes'] for r in curve]
+    ax.plot(ep, [r['mean_capture_time'] for r in curve], marker='.', label='greedy policy')
+    if optimum is not None:
+        ax.axhline(optimum, color='k', ls='--', lw=1, label=f'exact optimum {optimum:.3f}')
+    ax.set_xlabel('training episodes')
+    ax.set_ylabel('mean capture time')
+    ax.set_title(title, fontsize=9)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(base + '.curve.png', dpi=100)
+    plt.close(fig)
+
+
+def exact_optimum(topo) -> Optional[float]:
+    """Exact optimal mean capture time from L1's ``stage_planner.exact`` if available (else None)."""
+    try:
+        from . import exact
+    except Exception:
+        return None
+    for name in ('optimal_capture_time', 'exact_optimum', 'solve'):
+        fn = getattr(exact, name, None)
+        if fn is None:
+            continue
+        try:
+            r = fn(topo)
+        except Exception:
+            return None
+        v = getattr(r, 'mean_capture_time', getattr(r, 'value', r))
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return None
+    return None
+
+
+def final_eval(topo, policy, episodes: int, seed: int) -> dict:
+    """10k-episode evaluation, with L1's ``evaluate`` when importable (``stage-eval`` equivalent)."""
+    try:
+        from .evaluate import evaluate
+        r = evaluate(topo, policy, episodes=episodes, seed=seed, batch=2000)
+        return {'mean_capture_time': float(r.mean_capture_time), 'ci95': float(getattr(r, 'ci95', float('nan'))),
+                'episodes': int(getattr(r, 'episodes', episodes)), 'evaluator': 'stage_planner.evaluate.evaluate',
+                'seed': seed}
+    except Exception:
+        ev = greedy_eval(topo, policy, episodes, seed)
+        return {'mean_capture_time': ev.mean, 'ci95': ev.ci95, 'episodes': ev.episodes,
+                'capture_rate': ev.capture_rate, 'evaluator': 'stage_planner.train.greedy_eval', 'seed': seed}
+
+
+# --------------------------------------------------------------------------- CLI
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(prog='stage-train', description='Train STAGE actors/critic on a map.')
+    ap.add_argument('--map', help='map name or path (default from config: simple_case)')
+    ap.add_argument('--passable-prob', type=float, default=None, metavar='P')
+    ap.add_argument('--seed', type=int, default=None)
+    ap.add_argument('--ablation', default=None)
+    ap.add_argument('--config', default=None, metavar='FILE.yaml')
+    ap.add_argument('--updates', type=int, default=None)
+    ap.add_argument('--max-minutes', type=float, default=None)
+    ap.add_argument('--final-eval-episodes', type=int, default=None)
+    ap.add_argument('--no-progress', action='store_true')
+    ap.add_argument('--out', required=True, metavar='FILE.pt')
+    return ap.parse_args(argv)
+
+
+def config_from_args(args) -> TrainConfig:
+    cfg = TrainConfig.from_yaml(args.config) if args.config else TrainConfig()
+    if args.ablation is not None:
+        cfg = TrainConfig.from_dict({'ablation': args.ablation}, cfg)
+    cfg = cfg.apply_ablation() if cfg.ablation != 'none' else cfg
+    over = {'map': args.map, 'passable_prob': args.passable_prob, 'seed': args.seed, 'updates': args.updates,
+            'max_minutes': args.max_minutes, 'final_eval_episodes': args.final_eval_episodes}
+    return TrainConfig.from_dict({k: v for k, v in over.items() if v is not None}, cfg).validate()
+
+
+class _UsageError(Exception):
+    pass
+
+
+def main(argv=None) -> int:
+    from .checkpoint import save_policy
+    try:
+        args = parse_args(argv)
+    except SystemExit as e:          # argparse already printed one usage line
+        return 2 if e.code else 0
+    try:
+        cfg = config_from_args(args)
+        if not args.out.endswith('.pt'):
+            raise ConfigError(f'--out must end in .pt, got {args.out!r}')
+        out_dir = os.path.dirname(os.path.abspath(args.out))
+        if not os.path.isdir(out_dir):
+            raise ConfigError(f'--out: directory {out_dir} does not exist')
+        topo = load_map(cfg.map, ScenarioOverrides(passable_prob=cfg.passable_prob))
+    except (ConfigError, MapError, ValueError) as e:
+        print(f'stage-train: {e}', file=sys.stderr)
+        return 2
+    print('stage-train config: ' + ', '.join(f'{k}={v}' for k, v in cfg.to_dict().items()), file=sys.stderr)
+    print(f'stage-train derived: total_episodes={cfg.total_episodes()}, beta {cfg.beta(0):.4g} -> '
+          f'{cfg.beta(cfg.updates):.4g}, info weight {cfg.info_weight()}', file=sys.stderr)
+    res = train(cfg, topo, progress=not args.no_progress, log=lambda s: print(s, file=sys.stderr))
+    tr = res['trainer']
+    policy = tr.policy()
+    fe = final_eval(topo, policy, cfg.final_eval_episodes, seed=20_000 + cfg.seed)
+    opt = exact_optimum(topo)
+    fe['exact_optimum'] = opt
+    base = args.out[:-3]
+    save_policy(args.out, tr.actor, topo, cfg, structure_blind=cfg.structure_blind,
+                wall_time_s=res['wall_time'], eval_result=fe, curve=res['curve'],
+                extra={'updates_run': res['updates_run'], 'episodes_trained': tr.episodes_done,
+                       'best_periodic_eval': vars(res['best_eval'])})
+    title = f'{topo.name} p={cfg.passable_prob} ablation={cfg.ablation} seed={cfg.seed}'
+    write_curve(res['curve'], base, title, opt)
+    print(f'stage-train: wrote {args.out} (+ .json, .curve.csv, .curve.png); greedy mean capture time '
+          f'{fe["mean_capture_time"]:.3f} +- {fe["ci95"]:.3f} over {fe["episodes"]} episodes'
+          + (f', exact optimum {opt:.3f}' if opt is not None else '') + f', wall {res["wall_time"]:.0f} s',
+          file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,152 @@
+"""``TrainConfig``: every knob of ``stage-train`` (one documented field each, CleanRL style).
+
+Precedence: dataclass defaults < ``--config FILE.yaml`` (keys = field names) < CLI flags.
+``ablation`` is a shortcut that sets the module flags (applied after the YAML, before the
+explicit CLI flags), see :data:`ABLATIONS`. Derived values (beta schedule, total episodes) are
+computed by methods, never stored twice.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import asdict, dataclass, fields
+from typing import Optional
+
+ABLATIONS = {
+    'none': {},
+    'no_bi_scale': {'bi_scale': False},            # per-node MLP encoder, no GAT (encoder.py)
+    'no_long_range': {'long_range': False},        # local GAT only
+    'no_counterfactual': {'counterfactual': False},  # advantage = raw Q_tot (no Eq. 10 baseline)
+    'no_entropy': {'entropy_reg': False},          # beta = 0 (Eq. 11 instead of Eq. 13)
+    'structure_blind': {'structure_blind': True},  # CE-PG-like: prior topology only, no reveals
+}
+
+
+class ConfigError(ValueError):
+    """Bad config value or file; ``str`` is one line."""
+
+
+@dataclass
+class TrainConfig:
+    # ---- problem
+    map: str = 'simple_case'          # map name (shipped) or YAML path
+    passable_prob: Optional[float] = None  # override every vulnerable edge's prior (None: map's)
+    seed: int = 0                     # seeds torch, the env and the evaluation
+    # ---- budget
+    updates: int = 400                # actor/critic update rounds (one rollout batch each)
+    batch_episodes: int = 64          # B: episodes rolled out together per update
+    max_minutes: float = 4.5          # stop early (keeping the best checkpoint) after this wall time
+    threads: int = 1                  # torch intra-op threads (1: the 2 cores are shared; 2 when alone)
+    # ---- optimisation
+    lr_actor: float = 1e-3            # alpha_a: actor head + time embedding
+    lr_critic: float = 1e-3           # alpha_c: critic head f_phi + time embedding
+    lr_encoder: float = 1e-3          # alpha_g: both bi-scale encoders (xi^a, xi^c)
+    grad_clip: float = 1.0            # max global grad norm per optimiser step
+    gamma: float = 1.0                # discount (1: finite horizon, t is in the state)
+    reward_scale: float = 0.1         # r~ is multiplied by this before learning (Q ~ O(1))
+    lambda_info: float = 0.05         # lambda: weight of r_info in r~ = r + lambda r_info
+    info_reward: bool = True          # False: lambda_info treated as 0
+    # ---- critic (Eq. 9)
+    critic_steps: int = 2             # critic gradient steps per update (each on the full batch)
+    td_lambda: float = 0.0            # 0: one-step TD (Eq. 9, SARSA next action); >0: TD(lambda) target
+    target_tau: float = 0.1           # Polyak rate of the target critic used in the TD target
+    critic_warmup: int = 5            # updates at the start that train the critic only
+    # ---- actor (Eqs. 10-13)
+    counterfactual: bool = True       # Eq. 10 baseline; False: A = Q_tot(s, a) (no baseline)
+    entropy_reg: bool = True          # Eq. 13 term -beta log pi; False: beta = 0
+    beta_start: float = 0.05          # entropy coefficient at update 0
+    beta_end: float = 0.002           # entropy coefficient after the anneal
+    entropy_anneal: bool = True       # linear anneal beta_start -> beta_end; False: beta_start always
+    anneal_fraction: float = 0.7      # fraction of the updates over which beta is annealed
+    entropy_estimator: str = 'eq13'   # 'eq13': sampled (A - beta log pi) grad log pi; 'analytic': A grad log pi + beta grad H
+    normalize_adv: bool = True        # standardise advantages over the batch
+    # ---- model
+    hidden: int = 32                  # node embedding width H
+    heads: int = 4                    # attention heads
+    k_hops: int = 2                   # local GAT layers
+    time_dim: int = 16                # psi(t) width
+    head_hidden: int = 64             # actor logit MLP width (critic uses 2x)
+    bi_scale: bool = True             # False: MLP node encoder (ablation "no bi-scale GAT encoder")
+    long_range: bool = True           # False: local GAT only (ablation "no long-range GAT")
+    structure_blind: bool = False     # CE-PG-like baseline: observation shows the prior topology only
+    ablation: str = 'none'            # none | no_bi_scale | no_long_range | no_counterfactual | no_entropy | structure_blind
+    # ---- evaluation
+    eval_every: int = 20              # greedy evaluation every K updates (best checkpoint kept)
+    eval_episodes: int = 1000         # episodes per periodic greedy evaluation
+    final_eval_episodes: int = 10000  # episodes of the final evaluation recorded in the model card
+
+    # ------------------------------------------------------------ derived
+    def beta(self, update: int) -> float:
+        """Entropy coefficient at ``update`` (0 if entropy_reg is off)."""
+        if not self.entropy_reg:
+            return 0.0
+        if not self.entropy_anneal:
+            return self.beta_start
+        span = max(1, int(self.anneal_fraction * self.updates))
+        f = min(1.0, update / span)
+        return self.beta_start + f * (self.beta_end - self.beta_start)
+
+    def info_weight(self) -> float:
+        return self.lambda_info if self.info_reward else 0.0
+
+    def total_episodes(self) -> int:
+        return self.updates * self.batch_episodes
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    # ------------------------------------------------------------ construction
+    def apply_ablation(self) -> 'TrainConfig':
+        if self.ablation not in ABLATIONS:
+            raise ConfigError(f'unknown ablation {self.ablation!r} (choose from {", ".join(ABLATIONS)})')
+        return dataclasses.replace(self, **ABLATIONS[self.ablation])
+
+    def validate(self) -> 'TrainConfig':
+        checks = [
+            (self.updates >= 1, 'updates must be >= 1'),
+            (self.batch_episodes >= 1, 'batch_episodes must be >= 1'),
+            (self.passable_prob is None or 0.0 <= self.passable_prob <= 1.0, 'passable_prob must be in [0, 1]'),
+            (0.0 < self.gamma <= 1.0, 'gamma must be in (0, 1]'),
+            (0.0 <= self.td_lambda <= 1.0, 'td_lambda must be in [0, 1]'),
+            (0.0 < self.target_tau <= 1.0, 'target_tau must be in (0, 1]'),
+            (self.hidden % self.heads == 0, 'hidden must be divisible by heads'),
+            (self.entropy_estimator in ('eq13', 'analytic'), "entropy_estimator must be 'eq13' or 'analytic'"),
+            (self.ablation in ABLATIONS, f'ablation must be one of {", ".join(ABLATIONS)}'),
+            (min(self.lr_actor, self.lr_critic, self.lr_encoder) > 0, 'learning rates must be > 0'),
+            (self.eval_every >= 1 and self.eval_episodes >= 1, 'eval_every and eval_episodes must be >= 1'),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ConfigError(f'config: {msg}')
+        return self
+
+    @staticmethod
+    def from_yaml(path: str, base: Optional['TrainConfig'] = None) -> 'TrainConfig':
+        import yaml
+        try:
+            with open(path, 'r', encoding='utf-8') as f:
+                data = yaml.safe_load(f) or {}
+        except OSError as e:
+            raise ConfigError(f'{path}: cannot read: {e.strerror}') from None
+        except yaml.YAMLError as e:
+            raise ConfigError(f'{path}: not valid YAML ({str(e).splitlines()[0]})') from None
+        if not isinstance(data, dict):
+            raise ConfigError(f'{path}: top level must be a mapping of TrainConfig fields')
+        return TrainConfig.from_dict(data, base, source=path)
+
+    @staticmethod
+    def from_dict(data: dict, base: Optional['TrainConfig'] = None, source: str = 'config') -> 'TrainConfig':
+        base = base or TrainConfig()
+        known = {f.name: f for f in fields(TrainConfig)}
+        vals = {}
+        for k, v in data.items():
+            if k not in known:
+                raise ConfigError(f'{source}: unknown field {k!r}')
+            default = getattr(base, k)
+            if isinstance(default, bool) and not isinstance(v, bool):
+                raise ConfigError(f'{source}: {k} must be true/false, got {v!r}')
+            if isinstance(default, (int, float)) and not isinstance(default, bool) and v is not None:
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise ConfigError(f'{source}: {k} must be a number, got {v!r}')
+                v = type(default)(v) if not (isinstance(default, int) and isinstance(v, float) and v != int(v)) else v
+            vals[k] = v
+        return dataclasses.replace(base, **vals)
