@@ -341,3 +341,22 @@ def test_knowledge_watchdog_downgrade_recomputes(simple):
     gs.set_status(e, EdgeStatus.BLOCKED)
     assert np.array_equal(k.dist[0], gs.dist)
     assert k.apply_reveals([0], [e], [True]) == []              # BLOCKED is final
+
+
+def test_observations_are_snapshots():
+    """A stored observation must not change when the env steps on (copy-on-write knowledge)."""
+    topo = load_map('office', ScenarioOverrides(passable_prob=0.5))
+    env = SearchEnv(topo, EnvConfig(batch_size=8, seed=4))
+    obs = env.reset()
+    rng = np.random.default_rng(0)
+    kept = []
+    for _ in range(12):
+        kept.append((obs, {f: getattr(obs, f).copy() for f in ('status', 'positions', 'belief', 't', 'dist',
+                                                                 'dist_opt', 'lr_adj')}))
+        obs, *_ = env.step(RandomPolicy().act(obs, rng))
+    changed = 0
+    for o, snap in kept:
+        for f, v in snap.items():
+            assert np.array_equal(getattr(o, f), v), f
+        changed += not np.array_equal(snap['positions'], obs.positions)
+    assert changed > 5

@@ -63,6 +63,7 @@ class Knowledge:
         self._incident[static.pairs[:, 0], np.arange(static.E)] = True
         self._incident[static.pairs[:, 1], np.arange(static.E)] = True
         self._med_of_edge = {int(e): 2 * j for j, e in enumerate(static.vuln_rows)}
+        self._exported: set = set()   # arrays handed out in an Obs (copy before writing)
 
     # ---------------------------------------------------------------- queries
     def reveal_candidates(self, active: Optional[np.ndarray] = None,
@@ -77,8 +78,19 @@ class Knowledge:
         return out
 
     def observation(self) -> Obs:
+        """The observation of the current knowledge. Its arrays are snapshots: later updates copy
+        an exported array before writing (copy-on-write), so stored observations never change."""
+        self._exported = set(self._ARRAYS)
         return build_observation(self.static, self.status, self.positions, self.belief, self.t,
                                  self.mediators, dist=self.dist, dist_opt=self.dist_opt)
+
+    _ARRAYS = ('status', 'positions', 'belief', 't', 'mediators', 'dist', 'dist_opt')
+
+    def _writable(self, *names: str) -> None:
+        for name in names:
+            if name in self._exported:
+                setattr(self, name, getattr(self, name).copy())
+                self._exported.discard(name)
 
     # ---------------------------------------------------------------- updates
     def apply_reveals(self, episodes: Sequence[int], edges: Sequence[int], passable: Sequence[bool]) -> RevealList:
@@ -89,6 +101,22 @@ class Knowledge:
         count as one time step for the Eq. 5 drop sets (d before the call vs after it).
         """
         changes: RevealList = []
+        if len(edges) == 0:
+            return changes
+        eb, ee = np.asarray(episodes, dtype=np.int64), np.asarray(edges, dtype=np.int64)
+        old = self.status[eb, ee]
+        new = np.where(np.asarray(passable, bool), PASSABLE, BLOCKED)
+        real = (old != new) & (old != BLOCKED)
+        if not real.any():
+            return changes
+        # copy-on-write only what this call will modify
+        self._writable('status')
+        if (real & (new == PASSABLE)).any():
+            self._writable('dist', 'mediators')
+        if (real & (new == BLOCKED)).any():
+            self._writable('dist_opt')
+            if (real & (old == PASSABLE)).any():
+                self._writable('dist')
         by_ep: Dict[int, List[Tuple[int, bool]]] = {}
         for b, e, ok in zip(episodes, edges, passable):
             by_ep.setdefault(int(b), []).append((int(e), bool(ok)))
@@ -142,6 +170,7 @@ class Knowledge:
     def belief_step(self, active: Optional[np.ndarray] = None) -> None:
         """Predict with Γ of the current knowledge, then negative observations at the robot nodes."""
         act = np.ones(self.B, bool) if active is None else np.asarray(active, bool)
+        self._writable('belief')
         self.belief[act] = self._predict(self.belief[act], self.status[act])
         self._observe(act)
 
@@ -149,6 +178,7 @@ class Knowledge:
                 passable: Sequence[bool] = (), active: Optional[np.ndarray] = None) -> RevealList:
         """One time step of the active episodes: move, record reveals, belief step, t += 1."""
         act = np.ones(self.B, bool) if active is None else np.asarray(active, bool)
+        self._writable('positions', 't')
         self.positions[act] = np.asarray(new_positions, dtype=np.int64)[act]
         self.t[act] += 1
         changes = self.apply_reveals(episodes, edges, passable)
@@ -205,6 +235,7 @@ class Knowledge:
         idx = np.flatnonzero(act)
         if len(idx) == 0:
             return
+        self._writable('belief')
         bel = self.belief
         bel[idx[:, None], self.positions[idx]] = 0.0
         tot = bel[idx].sum(axis=1, keepdims=True)
