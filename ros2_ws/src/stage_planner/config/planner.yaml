@@ -10,6 +10,6 @@
     teammate_timeout_s: 30.0
     nav_timeout_s: 20.0
     probe_timeout_s: 2.0
-    startup_wait_s: 1.5
+    startup_wait_s: 3.0
     decision_period_s: 0.05
     state_period_s: 1.0

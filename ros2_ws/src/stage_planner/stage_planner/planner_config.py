@@ -37,7 +37,7 @@ class PlannerConfig:
     nav_timeout_s: float = 20.0        # watchdog: no progress this long -> resend goal, then report blocked
     progress_epsilon: float = 0.05     # metres of approach toward the goal that count as progress
     probe_timeout_s: float = 2.0       # max wait for the edge probe (and teammates' reveals) at a node
-    startup_wait_s: float = 1.5        # wait for our own last RobotState (restart resume) before starting fresh
+    startup_wait_s: float = 3.0        # max wait at start-up for teammates' states and reveals (ends early once all are heard)
     decision_period_s: float = 0.05    # period of the timer that checks timeouts and pending decisions
     state_period_s: float = 1.0        # RobotState heartbeat period (liveness for teammates)
     odom_max_factor: float = 3.0       # odometry farther than this x max edge length from every node is ignored

@@ -50,6 +50,9 @@ from .planner_config import PlannerConfig, arrival_radius_for
 from .watchdog import NavWatchdog, WatchdogVerdict
 
 
+INIT_SETTLE_S = 0.5   # after the last teammate's first message, before leaving INIT early
+
+
 class Phase(enum.Enum):
     INIT = 'init'
     PROBING = 'probing'
@@ -147,6 +150,7 @@ class PlannerCore:
         self._suppressed: Dict[str, int] = {}
         self.rejected = 0                # messages rejected with a warning (all topics)
         self.history: Dict[int, int] = {}   # own step -> dense node
+        self.wire_reveals: Dict[tuple, str] = {}   # edge ids -> status, every valid EdgeStatus received
 
     # ================================================================ helpers
     def _warn(self, key: str, text: str, now: float) -> List[Command]:
@@ -195,7 +199,11 @@ class PlannerCore:
         """Timers: start-up, probe timeout, teammate timeouts, watchdog, heartbeat."""
         out: List[Command] = []
         if self.phase == Phase.INIT:
-            if now >= self.init_deadline:
+            # start at the deadline, or once every teammate was heard (+ a settle time for the
+            # transient-local history on the other topics): a restarted planner resumes quickly
+            heard = [t.heard for t in self.team.values()]
+            if now >= self.init_deadline or (heard and min(heard) > -math.inf
+                                             and now - max(heard) >= min(INIT_SETTLE_S, self.cfg.startup_wait_s)):
                 out += self._start(now)
             return out
         out += self._check_teammates(now)
@@ -228,6 +236,9 @@ class PlannerCore:
             out.append(Log('info', f'starting fresh at step 0, node {self.nid(self.node)}'))
         self.history[self.step] = self.node
         self.phase, self.phase_since = Phase.PROBING, now
+        heard = ', '.join(f'{t.name} step {t.step}' for t in self.team.values() if t.step >= 0) or 'none'
+        wire = ', '.join(f'[{a}, {b}] {s}' for (a, b), s in sorted(self.wire_reveals.items())) or 'none'
+        out.append(Log('info', f'at start-up received reveals: {wire}; teammates: {heard}'))
         return out + self._try_finish_probe(now)
 
     # ================================================================ teammates
@@ -270,7 +281,7 @@ class PlannerCore:
         if old != EdgeStatus.UNKNOWN and not (old == EdgeStatus.PASSABLE and status == EdgeStatus.BLOCKED
                                               and downgrade_ok):
             a, b = self.pairs[k]
-            return False, self._reject('edge_conflict', f'rejected edge_status for edge [{self.nid(a)}, {self.nid(b)}] '
+            return False, self._reject(f'edge_conflict:{k}:{status}', f'rejected edge_status for edge [{self.nid(a)}, {self.nid(b)}] '
                                        f'from {reporter} (source {source}): says {status.name.lower()} but it is known '
                                        f'{old.name.lower()}', now)
         self.kn.apply(k, status)
@@ -286,8 +297,8 @@ class PlannerCore:
         """A raw JSON payload from a shared topic (``kind`` = message kind of that topic)."""
         try:
             msg = check_against_map(from_json(text, kind), self.topo)
-        except MessageError as e:
-            return self._reject(f'bad_{kind}', f'rejected message: {e}', now)
+        except MessageError as e:   # throttled per distinct error: repeats of one fault stay quiet
+            return self._reject(f'bad_{kind}:{e}', f'rejected message: {e}', now)
         if kind == 'edge_status':
             return self.on_edge_status(msg, now)
         if kind == 'robot_state':
@@ -303,7 +314,7 @@ class PlannerCore:
         try:
             msg = check_against_map(from_json(text, 'edge_status'), self.topo)
         except MessageError as e:
-            return self._reject('bad_probe', f'rejected edge_probe message: {e}', now)
+            return self._reject(f'bad_probe:{e}', f'rejected edge_probe message: {e}', now)
         k = self.edge_row[msg.edge]
         if isinstance(self.probe, TopicEdgeProbe):
             self.probe.feed(k, EdgeStatus.PASSABLE if msg.passable else EdgeStatus.BLOCKED)
@@ -313,6 +324,7 @@ class PlannerCore:
 
     def on_edge_status(self, msg: EdgeMsg, now: float) -> List[Command]:
         k = self.edge_row[msg.edge]
+        self.wire_reveals.setdefault(msg.edge, msg.status)
         status = EdgeStatus.PASSABLE if msg.passable else EdgeStatus.BLOCKED
         if status == EdgeStatus.PASSABLE and not self.vulnerable[k]:
             return []   # a non-vulnerable edge is passable unless a watchdog said otherwise
@@ -334,11 +346,11 @@ class PlannerCore:
         t = self.team[msg.robot]
         v = self.topo.index(msg.node)
         if msg.step < t.step:
-            return self._reject('stale_state', f'rejected robot_state from {msg.robot}: step {msg.step} is older '
+            return self._reject(f'stale_state:{msg.robot}', f'rejected robot_state from {msg.robot}: step {msg.step} is older '
                                 f'than its known step {t.step}', now)
         known = t.history.get(msg.step)
         if known is not None and known != v:
-            return self._reject('conflict_state', f'rejected robot_state from {msg.robot}: node {msg.node} at step '
+            return self._reject(f'conflict_state:{msg.robot}', f'rejected robot_state from {msg.robot}: node {msg.node} at step '
                                 f'{msg.step} contradicts node {self.nid(known)} already reported', now)
         out: List[Command] = []
         if not t.alive and msg.alive:

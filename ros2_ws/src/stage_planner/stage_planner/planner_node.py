@@ -137,8 +137,13 @@ class PlannerNode(Node):
                          f'yaw {c.goal.yaw:.2f})')
             elif isinstance(c, Publish):
                 (self.edge_pub if c.msg.KIND == 'edge_status' else self.state_pub).publish(c.msg)
-            elif isinstance(c, Log):
-                {'info': log.info, 'warn': log.warning, 'error': log.error}[c.level](c.text)
+            elif isinstance(c, Log):   # one call site per severity (rclpy requires it)
+                if c.level == 'info':
+                    log.info(c.text)
+                elif c.level == 'warn':
+                    log.warning(c.text)
+                else:
+                    log.error(c.text)
         if cmds:
             self._save()
 

@@ -1,0 +1,242 @@
+"""The STAGE runtime over real DDS: map server + one planner process per robot + sim bridge, each a
+subprocess on the test's own ROS domain (ros_env), the sim time-scaled.
+
+Policy: policies/simple_case/p05.pt when present (the trained actor), else the optimistic baseline.
+"""
+import json
+import os
+import signal
+import sys
+import threading
+import time
+
+import pytest
+
+from sim_bridge.loopback import pure_rollout
+from sim_bridge.sim_core import load_scenario
+from stage_planner import bringup
+from stage_planner.nodes_spec import BringupConfig, command, node_list, params_yaml
+from stage_planner.planner_config import load_policy_spec
+from topo_map.loader import load_map
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))
+TRAINED = os.path.join(ROOT, 'policies', 'simple_case', 'p05.pt')
+POLICY = TRAINED if os.path.isfile(TRAINED) else 'baseline:optimistic'
+SCN = {name: os.path.join(ROOT, 'sim_bridge', 'config', f'simple_{name}.yaml')
+       for name in ('passable', 'blocked', 'watchdog')}
+
+pytestmark = pytest.mark.ros
+
+
+def expected_sequence(scenario: str):
+    topo = load_map('simple_case')
+    sc = load_scenario(SCN[scenario], topo)
+    return pure_rollout(topo, load_policy_spec(POLICY, topo), sc, sc.seed)
+
+
+def episode(out_dir):
+    with open(os.path.join(out_dir, 'episode.jsonl')) as f:
+        recs = [json.loads(l) for l in f if l.strip()]
+    steps = [r for r in recs if 'step' in r and 'robots' in r]
+    return [[r['robots'][n] for n in ('robot1', 'robot2')] for r in steps], recs
+
+
+class Team:
+    """The node list started as subprocesses (as stage-bringup does), with captured logs."""
+
+    def __init__(self, cfg: BringupConfig):
+        self.cfg, self.children, self.lines = cfg, {}, {}
+        self.lock = threading.Lock()
+        for s in node_list(cfg):
+            self.start(s)
+
+    def start(self, spec):
+        label = spec.label
+        pfile = os.path.join(self.cfg.out_dir, 'params', label.replace('/', '_') + '.yaml')
+        os.makedirs(os.path.dirname(pfile), exist_ok=True)
+        with open(pfile, 'w') as f:
+            f.write(params_yaml(spec))
+        log = os.path.join(self.cfg.out_dir, 'logs', label.replace('/', '_') + f'.{len(self.lines.get(label, []))}.log')
+        os.makedirs(os.path.dirname(log), exist_ok=True)
+        self.lines.setdefault(label, [])
+        self.children[label] = bringup.Child(spec, command(spec, pfile, sys.executable), log, self._sink)
+
+    def _sink(self, child, line):
+        with self.lock:
+            self.lines[child.spec.label].append(line)
+
+    def log(self, label):
+        with self.lock:
+            return list(self.lines[label])
+
+    def wait_for(self, pred, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if pred():
+                return True
+            time.sleep(0.05)
+        return False
+
+    def step(self):
+        try:
+            seq, _ = episode(self.cfg.out_dir)
+            return len(seq) - 1
+        except (OSError, ValueError):
+            return -1
+
+    def ended(self):
+        return any('mission captured' in l or 'mission timeout' in l for l in self.log('sim_bridge'))
+
+    def stop(self):
+        bringup.stop_all(list(self.children.values()))
+
+
+@pytest.fixture
+def team_factory(tmp_path, ros_env):
+    teams = []
+
+    def make(**kw):
+        kw.setdefault('policy', POLICY)
+        kw.setdefault('out_dir', str(tmp_path / f'run{len(teams)}'))
+        t = Team(BringupConfig(**kw))
+        teams.append(t)
+        return t
+    yield make
+    for t in teams:
+        t.stop()
+
+
+# ----------------------------------------------------------------------------- missions
+@pytest.mark.parametrize('scenario', ['passable', 'blocked'])
+def test_bringup_mission_equals_pure_env(tmp_path, ros_env, scenario):
+    out = str(tmp_path / 'out')
+    cfg = BringupConfig(policy=POLICY, scenario=SCN[scenario], time_scale=20.0, out_dir=out)
+    res = bringup.run(cfg, timeout=60.0, quiet=True, linger_s=0.5)
+    assert res['state'] == 'captured', res
+    seq, recs = episode(out)
+    assert seq == expected_sequence(scenario)
+    assert recs[-1]['event'] == 'end' and recs[-1]['capture_time'] == len(seq) - 1
+    assert all(code in (0, -2, 130) for code in res['exit_codes'].values()), res['exit_codes']  # clean SIGINT
+    # the bag recorded every stage topic
+    from sim_bridge.bag_writer import read_bag
+    topics = {t for t, *_ in read_bag(os.path.join(out, 'bag'))}
+    assert {'/stage/robot_state', '/stage/mission_status', '/robot1/odom', '/robot2/goal_pose',
+            '/stage/edge_status'} <= topics
+    if scenario == 'blocked':      # the blocked shortcut sends robot2 the long way round, as in training
+        assert [3, 16, 17] != [s[1] for s in seq][-3:] and 8 in [s[1] for s in seq]
+    else:
+        assert [s[1] for s in seq][-3:] == [3, 16, 17]
+
+
+def test_planner_killed_and_restarted_recovers(team_factory):
+    team = team_factory(scenario=SCN['blocked'], time_scale=4.0, with_map_server=False,
+                        planner_params=(('teammate_timeout_s', 30.0),))
+    assert team.wait_for(lambda: team.step() >= 5, 60), team.log('sim_bridge')[-5:]
+    old = team.children['robot2/stage_planner']
+    os.killpg(old.proc.pid, signal.SIGKILL)
+    old.proc.wait(10)
+    step_at_kill = team.step()
+    time.sleep(1.0)
+    spec = [s for s in node_list(team.cfg) if s.label == 'robot2/stage_planner'][0]
+    team.lines['robot2/stage_planner'] = []
+    team.start(spec)
+    assert team.wait_for(team.ended, 90), team.log('robot2/stage_planner')[-10:]
+    log = team.log('robot2/stage_planner')
+    resumed = [l for l in log if 'resuming at step' in l]
+    assert resumed and int(resumed[0].split('resuming at step ')[1].split(',')[0]) >= step_at_kill - 1
+    # the reveal robot2 itself made before dying came back over DDS (relayed by robot1), and robot1's state
+    startup = [l for l in log if 'at start-up received reveals' in l][0]
+    assert '[3, 16] blocked' in startup and 'robot1 step' in startup
+    assert any('mission captured' in l for l in team.log('sim_bridge'))
+    seq, _ = episode(team.cfg.out_dir)
+    assert seq == expected_sequence('blocked')
+
+
+def test_watchdog_reports_edge_the_sim_refuses(team_factory):
+    team = team_factory(scenario=SCN['watchdog'], time_scale=10.0, with_map_server=False)
+    assert team.wait_for(team.ended, 90)
+    log = '\n'.join(team.log('robot2/stage_planner'))
+    assert 're-sending the goal' in log and 'reporting edge [5, 4] blocked' in log
+    # robot1 learnt it over DDS
+    from sim_bridge.bag_writer import read_bag
+    team.stop()
+    payloads = [m.data for t, _, _, m in read_bag(os.path.join(team.cfg.out_dir, 'bag')) if t == '/stage/edge_status']
+    wd = [json.loads(p) for p in payloads if '"watchdog"' in p]
+    assert wd and wd[0]['edge'] == [4, 5] and wd[0]['status'] == 'blocked'
+
+
+# ----------------------------------------------------------------------------- bad input
+def _publish_bad_messages():
+    """Publish malformed / unknown-edge / unknown-robot / conflicting messages on every shared topic
+    and bad odometry to robot1, from an rclpy node of our own."""
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from std_msgs.msg import String
+
+    from stage_msgs_py import topics
+    from stage_msgs_py.qos import sensor_qos, shared_state_qos
+    bad = {
+        topics.EDGE_STATUS: ['{oops', '{"v":1,"kind":"edge_status","edge":[1,17],"status":"blocked","reporter":"x","stamp":1}',
+                             '{"v":1,"kind":"edge_status","edge":[3,16],"status":"passable","reporter":"x","stamp":1}'],
+        topics.ROBOT_STATE: ['[1,2]', '{"v":1,"kind":"robot_state","robot":"robot9","node":1,"goal":1,"step":0,'
+                                      '"mode":"idle","alive":true,"stamp":1}',
+                             '{"v":1,"kind":"robot_state","robot":"robot2","node":5,"goal":5,"step":0,'
+                             '"mode":"arrived","alive":true,"stamp":1}'],
+        topics.TARGET_FOUND: ['nope', '{"v":1,"kind":"target_found","robot":"robot9","node":17,"stamp":1}'],
+        topics.MISSION_STATUS: ['{}', '{"v":1,"kind":"mission_status","state":"captured","step":1,'
+                                      '"capture_time":1,"robots":["robot9"],"stamp":1}'],
+    }
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('bad_input_tester', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    th = threading.Thread(target=lambda: _spin(ex, ExternalShutdownException), daemon=True)
+    th.start()
+    try:
+        pubs = {t: node.create_publisher(String, t, shared_state_qos()) for t in bad}
+        odom = node.create_publisher(Odometry, topics.odom('robot1'), sensor_qos())
+        end = time.monotonic() + 10
+        # matched by both planners and the sim's recorder (discovery can take a few seconds here)
+        while time.monotonic() < end and min(p.get_subscription_count() for p in pubs.values()) < 3:
+            time.sleep(0.05)
+        for t, texts in bad.items():
+            for text in texts:
+                pubs[t].publish(String(data=text))
+        for x, y in ((float('nan'), 0.0), (500.0, 2.0)):
+            m = Odometry()
+            m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.orientation.w = x, y, 1.0
+            odom.publish(m)
+        time.sleep(2.0)
+    finally:
+        ex.shutdown()
+        th.join(5)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def _spin(ex, ext):
+    try:
+        ex.spin()
+    except (KeyboardInterrupt, ext):
+        pass
+
+
+def test_bad_messages_rejected_and_change_nothing(team_factory):
+    team = team_factory(scenario=SCN['blocked'], time_scale=3.0, with_map_server=False)
+    assert team.wait_for(lambda: team.step() >= 4, 60)    # (3,16) revealed blocked at step 3
+    _publish_bad_messages()
+    assert team.wait_for(team.ended, 90)
+    seq, _ = episode(team.cfg.out_dir)
+    assert seq == expected_sequence('blocked')          # nothing the bad messages said changed the mission
+    for robot in ('robot1', 'robot2'):
+        log = '\n'.join(team.log(f'{robot}/stage_planner'))
+        for needle in ('rejected message: edge_status: not valid JSON', "unknown robot 'robot9'",
+                       'is not an edge of', 'says passable but it is known blocked',
+                       'rejected message: robot_state', 'rejected message: target_found',
+                       'rejected message: mission_status'):
+            assert needle in log, (robot, needle)
+        # a conflicting state (robot2 at node 5 at step 0) reaches robot1; robot2 ignores its own name
+        assert ('rejected robot_state from robot2' in log) == (robot == 'robot1')
+    assert 'ignored odometry' in '\n'.join(team.log('robot1/stage_planner'))

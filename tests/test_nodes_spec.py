@@ -1,0 +1,89 @@
+"""node_list(): the one node list of bringup and the launch files (launch itself is not imported)."""
+import importlib.util
+import os
+import sys
+
+import pytest
+import yaml
+
+from stage_planner import bringup
+from stage_planner.nodes_spec import (BringupConfig, MIN_TEAMMATE_TIMEOUT_S, command, node_list, params_yaml,
+                                      scaled_timeout)
+
+LAUNCH = os.path.join(os.path.dirname(__file__), '..', 'ros2_ws', 'src', 'stage_planner', 'launch')
+
+
+def load_launch(name):
+    spec = importlib.util.spec_from_file_location(name.replace('.', '_'), os.path.join(LAUNCH, name))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_default_node_list():
+    specs = node_list(BringupConfig(time_scale=20.0, out_dir='/tmp/x'))
+    assert [(s.module, s.namespace) for s in specs] == [
+        ('topo_map.map_server_node', ''), ('stage_planner.planner_node', '/robot1'),
+        ('stage_planner.planner_node', '/robot2'), ('sim_bridge.sim_node', '')]
+    p1 = specs[1].params
+    assert p1['robot'] == 'robot1' and p1['policy'] == 'baseline:optimistic' and p1['timing'] == 'lockstep'
+    assert p1['nav_timeout_s'] == scaled_timeout(20.0, 20.0) and p1['teammate_timeout_s'] == MIN_TEAMMATE_TIMEOUT_S
+    assert p1['state_file'] == '/tmp/x/state/robot1.json'
+    assert specs[3].params['time_scale'] == 20.0 and specs[3].params['out_dir'] == '/tmp/x'
+    assert all(s.executable in ('topo-map-server', 'stage-planner', 'sim-bridge') for s in specs)
+
+
+def test_num_robots_override_and_extra_params():
+    specs = node_list(BringupConfig(map='office', num_robots=4, with_map_server=False,
+                                    planner_params=(('nav_timeout_s', 3.0),)))
+    planners = [s for s in specs if s.module == 'stage_planner.planner_node']
+    assert len(planners) == 4 and all(s.params['nav_timeout_s'] == 3.0 and s.params['num_robots'] == 4
+                                      for s in planners)
+    assert len({s.namespace for s in planners}) == 4
+
+
+def test_sim_launch_file_equals_node_list():
+    mod = load_launch('stage_sim.launch.py')
+    args = {'map': 'simple_case', 'policy': 'baseline:conservative', 'time_scale': '20', 'out_dir': '/tmp/o',
+            'scenario': 'scn.yaml', 'seed': '4'}
+    assert mod.node_specs(args) == node_list(BringupConfig(
+        map='simple_case', policy='baseline:conservative', time_scale=20.0, out_dir='/tmp/o', scenario='scn.yaml',
+        seed=4))
+    assert mod.node_specs({}) == node_list(BringupConfig())
+
+
+def test_robot_launch_file_is_one_planner():
+    mod = load_launch('stage_robot.launch.py')
+    specs = mod.node_specs({'robot': 'robot2', 'map': 'simple_case'})
+    assert specs == node_list(BringupConfig(robots=('robot2',), with_sim=False, with_map_server=False))
+    assert [(s.module, s.namespace) for s in specs] == [('stage_planner.planner_node', '/robot2')]
+
+
+def test_launch_file_never_imports_launch_at_module_level():
+    for name in ('stage_sim.launch.py', 'stage_robot.launch.py'):
+        src = open(os.path.join(LAUNCH, name)).read()
+        top = [l for l in src.splitlines() if l.startswith(('import ', 'from '))]
+        assert top and not any('launch' in l.split()[1] for l in top), top
+
+
+def test_params_yaml_and_command():
+    s = node_list(BringupConfig())[1]
+    doc = yaml.safe_load(params_yaml(s))
+    assert doc['/**']['ros__parameters'] == s.params
+    cmd = command(s, '/p.yaml', 'py')
+    assert cmd == ['py', '-m', 'stage_planner.planner_node', '--ros-args', '-r', '__node:=stage_planner',
+                   '-r', '__ns:=/robot1', '--params-file', '/p.yaml']
+
+
+@pytest.mark.parametrize('argv,needle', [
+    (['--time-scale', '0'], '--time-scale'),
+    (['--timeout', '-1'], '--timeout'),
+    (['--scenario', '/nonexistent.yaml'], '--scenario'),
+    (['--policy', '/nonexistent.pt'], '--policy'),
+    (['--map', 'no_such_map'], '--map'),
+    (['--num-robots', '-2'], '--num-robots'),
+])
+def test_bringup_bad_arguments_one_line(capsys, argv, needle):
+    assert bringup.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and err[0].startswith('stage-bringup: error:')

@@ -1,0 +1,89 @@
+"""Planner parameters: validation (pure) and the node's ONE-line stderr + non-zero exit per bad value."""
+import dataclasses
+import os
+import subprocess
+import sys
+
+import pytest
+
+from stage_planner.planner_config import (ConfigError, PlannerConfig, from_mapping, load_map_for, load_policy_spec,
+                                          validate)
+
+
+def test_defaults_validate_and_log_line():
+    cfg = from_mapping({'robot': 'robot1'})
+    assert cfg.timing == 'lockstep' and cfg.goal_backend == 'pose_topic'
+    assert 'robot=' in cfg.log_line() and '\n' not in cfg.log_line()
+    assert load_map_for(cfg).name == 'simple_case'
+
+
+@pytest.mark.parametrize('values,needle', [
+    ({'robot': ''}, 'parameter robot'),
+    ({'robot': 'robot1', 'timing': 'sometimes'}, 'parameter timing'),
+    ({'robot': 'robot1', 'nav_timeout_s': -1.0}, 'parameter nav_timeout_s'),
+    ({'robot': 'robot1', 'teammate_timeout_s': 0.0}, 'parameter teammate_timeout_s'),
+    ({'robot': 'robot1', 'probe_timeout_s': float('nan')}, 'parameter probe_timeout_s'),
+    ({'robot': 'robot1', 'policy': '/no/such.pt'}, 'parameter policy'),
+    ({'robot': 'robot1', 'goal_backend': 'carrier_pigeon'}, 'parameter goal_backend'),
+    ({'robot': 'robot1', 'nav_timeout_s': 'soon'}, 'parameter nav_timeout_s'),
+    ({'robot': 'robot1', 'num_robots': -1}, 'parameter num_robots'),
+    ({'robot': 'robot1', 'bogus': 1}, 'parameter bogus'),
+])
+def test_bad_values_one_line(values, needle):
+    with pytest.raises(ConfigError) as e:
+        from_mapping(values)
+    assert str(e.value).startswith(needle) and '\n' not in str(e.value)
+
+
+def test_int_accepted_for_float():
+    assert from_mapping({'robot': 'robot1', 'nav_timeout_s': 5}).nav_timeout_s == 5.0
+
+
+def test_unknown_robot_and_bad_map(tmp_path):
+    with pytest.raises(ConfigError, match="unknown robot 'robot7'"):
+        load_map_for(validate(PlannerConfig(robot='robot7')))
+    with pytest.raises(ConfigError, match='parameter map'):
+        load_map_for(validate(PlannerConfig(robot='robot1', map='no_such_map')))
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('format: stage_topo_map\nversion: 1\n')
+    with pytest.raises(ConfigError, match='parameter map: .*missing required field'):
+        load_map_for(validate(PlannerConfig(robot='robot1', map=str(bad))))
+
+
+def test_num_robots_override_adds_robots():
+    topo = load_map_for(validate(PlannerConfig(robot='robot3', map='office', num_robots=4)))
+    assert len(topo.robot_names) == 4
+
+
+def test_policy_specs(tmp_path):
+    topo = load_map_for(validate(PlannerConfig(robot='robot1')))
+    assert load_policy_spec('baseline:optimistic', topo).name == 'optimistic'
+    with pytest.raises(ConfigError, match="unknown baseline 'nope'"):
+        load_policy_spec('baseline:nope', topo)
+    junk = tmp_path / 'junk.pt'
+    junk.write_bytes(b'not a checkpoint')
+    with pytest.raises(ConfigError) as e:
+        load_policy_spec(str(junk), topo)
+    assert str(e.value).startswith('parameter policy') and '\n' not in str(e.value)
+
+
+# ----------------------------------------------------------------------------- the node itself
+def run_node(args, timeout=60):
+    cmd = [sys.executable, '-m', 'stage_planner.planner_node', '--ros-args'] + args
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=os.environ.copy())
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('args,needle', [
+    (['-p', 'robot:=robot7'], "parameter robot: unknown robot 'robot7'"),
+    (['-p', 'robot:=robot1', '-p', 'policy:=/no/such/policy.pt'], 'parameter policy: no such checkpoint'),
+    (['-p', 'robot:=robot1', '-p', 'timing:=sometimes'], 'parameter timing'),
+    (['-p', 'robot:=robot1', '-p', 'nav_timeout_s:=-3.0'], 'parameter nav_timeout_s'),
+    (['-p', 'robot:=robot1', '-p', 'map:=no_such_map'], 'parameter map'),
+])
+def test_node_exits_with_one_line(ros_env, args, needle):
+    r = run_node(args)
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert r.returncode == 2, r.stderr
+    assert len(lines) == 1 and needle in lines[0] and lines[0].startswith('stage-planner:'), r.stderr
+    assert 'Traceback' not in r.stderr + r.stdout
