@@ -98,3 +98,17 @@ def test_deterministic_given_obs():
         a1 = make().act(obs, np.random.default_rng(0))
         a2 = make().act(obs, np.random.default_rng(1))
         assert np.array_equal(a1, a2)
+
+
+def test_policy_helpers_respect_mask():
+    from stage_planner.policy import masked_argmax, sample_masked
+    logits = np.array([[5.0, 1.0, 0.0, 9.0]] * 4000)
+    mask = np.array([[True, True, True, False]] * 4000)
+    assert (masked_argmax(logits, mask) == 0).all()
+    k = sample_masked(logits, mask, np.random.default_rng(0))
+    assert not (k == 3).any()
+    p = np.exp([5.0, 1.0, 0.0]) / np.exp([5.0, 1.0, 0.0]).sum()
+    freq = np.bincount(k, minlength=4)[:3] / len(k)
+    assert np.allclose(freq, p, atol=0.02)
+    one = np.array([[False, False, True, False]])
+    assert sample_masked(np.zeros((1, 4)), one, np.random.default_rng(1))[0] == 2

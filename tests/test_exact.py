@@ -139,3 +139,10 @@ def test_cli_subprocess_no_traceback():
     r = subprocess.run([sys.executable, '-m', 'stage_planner.exact', '--map', 'museum'],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.count('\n') == 1 and 'Traceback' not in r.stderr
+
+
+def test_first_actions_simple_case():
+    topo = load_map('simple_case')
+    fa = ExactPlanner(topo).first_actions()
+    assert len(fa) == 1 and fa[0][0] == 1.0                       # nothing is revealed at t = 0
+    assert [topo.node_ids[v] for v in fa[0][2]] == [6, 5]         # robot1 1 -> 6, robot2 2 -> 5

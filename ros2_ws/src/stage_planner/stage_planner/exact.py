@@ -165,6 +165,17 @@ class ExactPlanner:
         return p_miss * sum(p * self.value(starts, st, rest, 0)
                             for p, st in self._reveal_branches(starts, vst0))
 
+    def first_actions(self) -> List[Tuple[float, tuple, tuple]]:
+        """Optimal first joint moves per start-reveal outcome: ``[(probability, vulnerable statuses,
+        next dense node per robot)]`` (statuses 0 unknown / 1 passable / 2 blocked, vulnerable-edge order)."""
+        starts = tuple(self.topo.robot_start_indices())
+        full = (1 << len(self.support)) - 1
+        rest = full & ~self._visited_bits(starts)
+        out = []
+        for p, st in self._reveal_branches(starts, tuple(_U for _ in self.vuln_rows)):
+            out.append((p, st, self.best_joint_action(starts, st, rest, 0) if rest else starts))
+        return out
+
     def state_from_obs(self, obs: Obs, b: int) -> Tuple[tuple, tuple, int, int]:
         """(positions, vulnerable statuses, candidate bitmask, t) of episode b of an observation.
 
@@ -231,9 +242,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     except (MapError, ExactError) as e:
         sys.stderr.write(f'stage-exact: {e}\n')
         return 2
-    out = {'map': topo.name, 'passable_prob': _passable_prob(topo), 'optimal_mean_capture_time': v,
+    out = {'map': topo.name, 'passable_prob': _passable_prob(topo), 'optimal_mean_capture_time': round(v, 10),
            'states_evaluated': planner.states_evaluated, 'seconds': round(time.time() - t0, 3),
-           'num_robots': planner.N, 'horizon': planner.T}
+           'num_robots': planner.N, 'horizon': planner.T,
+           'first_moves': [{'probability': p, 'next_nodes': [topo.node_ids[v] for v in nxt]}
+                           for p, _st, nxt in planner.first_actions()]}
     if args.json:
         print(json.dumps(out))
     else:
