@@ -266,7 +266,8 @@ class PlannerCore:
                 out[i] = self.history.get(step, self.node)
             else:
                 t = self.team[name]
-                v = t.history.get(step, t.node)
+                # lockstep: where it was at this step; async: where it is now
+                v = t.history.get(step, t.node) if self.cfg.timing == 'lockstep' else t.node
                 out[i] = v if v >= 0 else self.topo.robot_start_indices()[i]
         return out
 

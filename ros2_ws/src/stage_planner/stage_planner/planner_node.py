@@ -91,6 +91,7 @@ class PlannerNode(Node):
             self.subs.append(self.create_subscription(String, topic, self._shared_cb(kind), shared_state_qos()))
         self.timer = self.create_timer(cfg.decision_period_s, self._on_timer)
         self._saved = None
+        self._goal_sent_at = None
         self.decision_ms: List[float] = []
         log.info(f'planner for {cfg.robot} on map {topo.name!r} ({topo.num_nodes} nodes, team '
                  f'{", ".join(topo.robot_names)}), policy {getattr(self.policy, "name", cfg.policy)!r}, '
@@ -111,9 +112,14 @@ class PlannerNode(Node):
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         yaw = yaw_from_quaternion(q.z, q.w, q.x, q.y)
         cmds = self.core.on_odom(float(p.x), float(p.y), yaw, time.time())
+        self._goal_sent_at = None
         self._run(cmds)
-        if any(isinstance(c, SendGoal) for c in cmds):
-            self.decision_ms.append((time.perf_counter() - t0) * 1e3)
+        if self._goal_sent_at is not None:
+            # odometry received -> goal_pose published (the decision included; logging and the
+            # state file come after the goal)
+            ms = (self._goal_sent_at - t0) * 1e3
+            self.decision_ms.append(ms)
+            self.get_logger().info(f'decision latency {ms:.2f} ms (odometry -> goal_pose)')
 
     def _on_timer(self) -> None:
         self._run(self.core.tick(time.time()))
@@ -133,6 +139,7 @@ class PlannerNode(Node):
         for c in cmds:
             if isinstance(c, SendGoal):
                 self.backend.send(c.goal)
+                self._goal_sent_at = time.perf_counter()
                 log.info(f'step {c.goal.step}: goal node {c.goal.node_id} ({c.goal.x:.2f}, {c.goal.y:.2f}, '
                          f'yaw {c.goal.yaw:.2f})')
             elif isinstance(c, Publish):
@@ -164,7 +171,19 @@ class PlannerNode(Node):
         except OSError as e:
             self.get_logger().warning(f'cannot save state file {self.state_file}: {e}', throttle_duration_sec=10.0)
 
+    def latency_summary(self) -> str:
+        import numpy as np
+        d = np.asarray(self.decision_ms)
+        if not len(d):
+            return 'decision latency: no odometry-triggered decisions'
+        return (f'decision latency over {len(d)} odometry-triggered decisions: median {np.median(d):.2f} ms, '
+                f'p99 {np.percentile(d, 99):.2f} ms, max {d.max():.2f} ms')
+
     def shutdown(self) -> None:
+        try:
+            self.get_logger().info(self.latency_summary())
+        except Exception:  # noqa: BLE001
+            pass
         try:
             self._run(self.core.shutdown_messages(time.time()))
         except Exception:  # noqa: BLE001 -- the context may already be shut down
