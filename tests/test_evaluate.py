@@ -129,10 +129,10 @@ def test_module_subprocess():
 
 def _untrained_checkpoint(tmp_path, topo):
     ckpt = pytest.importorskip('stage_planner.checkpoint')
-    from stage_planner.actor import Actor, ActorConfig
-    from stage_planner.observation import F_SELF, F_TEAM
-    actor = Actor(ActorConfig(f_team=F_TEAM, f_self=F_SELF, num_robots=len(topo.scenario.robots),
-                              horizon=topo.scenario.horizon))
+    train = pytest.importorskip('stage_planner.train')
+    from stage_planner.observation import MapStatic
+    from stage_planner.train_config import TrainConfig
+    actor, _ = train.build_models(TrainConfig(), MapStatic.from_topo(topo))   # the trainer's architecture
     path = str(tmp_path / 'untrained.pt')
     ckpt.save_policy(path, actor, topo)
     return path
@@ -147,3 +147,17 @@ def test_cli_policy_checkpoint(capsys, tmp_path):
     assert d['policy_file'] == path and d['episodes'] == 16 and 0 < d['mean_capture_time'] <= 20
     rc, out, err = run(['--map', 'lab_demo', '--policy', path, '--episodes', '4'], capsys)   # other map
     assert rc == 2 and err.count('\n') == 1 and 'Traceback' not in err and out == ''
+
+
+class _Broken:
+    name = 'broken'
+
+    def act(self, obs, rng, greedy=True):
+        raise RuntimeError('shapes cannot be multiplied\nsecond line')
+
+
+def test_cli_policy_crash_is_one_line(capsys, monkeypatch):
+    import stage_planner.evaluate as ev
+    monkeypatch.setattr(ev, '_load_policy', lambda args, topo: _Broken())
+    rc, out, err = run(['--map', 'simple_case', '--baseline', 'random', '--episodes', '4'], capsys)
+    assert rc == 2 and 'broken' in err and 'RuntimeError' in err and err.count('\n') == 1 and out == ''

@@ -122,8 +122,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     try:
         res = evaluate(topo, policy, episodes=args.episodes, seed=args.seed, batch=args.batch,
                        greedy=not args.sample, swap_capture=args.swap_capture)
-    except ValueError as e:   # e.g. a policy returning invalid actions
-        return _fail(f'evaluation failed: {str(e).splitlines()[0]}')
+    except Exception as e:   # invalid actions (ValueError) or a policy crashing: one line, no traceback
+        msg = str(e).splitlines()[0] if str(e) else ''
+        return _fail(f'evaluation of policy {getattr(policy, "name", "?")!r} failed: {type(e).__name__}: {msg}')
     probs = _passable_probs(topo)
     common = sorted(set(probs.values()))
     out = dict(res.to_dict())
