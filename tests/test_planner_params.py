@@ -87,3 +87,18 @@ def test_node_exits_with_one_line(ros_env, args, needle):
     assert r.returncode == 2, r.stderr
     assert len(lines) == 1 and needle in lines[0] and lines[0].startswith('stage-planner:'), r.stderr
     assert 'Traceback' not in r.stderr + r.stdout
+
+
+def test_resume_record_rules(tmp_path):
+    """A saved record is used only if recent and of a running mission (a finished one starts fresh)."""
+    import json
+    from stage_planner.planner_node import read_resume
+    f = tmp_path / 'r.json'
+    assert read_resume(str(f), 600.0, 1000.0) is None                     # missing
+    f.write_text('{broken')
+    assert read_resume(str(f), 600.0, 1000.0) is None                     # corrupt
+    f.write_text(json.dumps({'saved': 900.0, 'phase': 'waiting', 'step': 3}))
+    assert read_resume(str(f), 600.0, 1000.0)['step'] == 3
+    assert read_resume(str(f), 50.0, 1000.0) is None                      # too old
+    f.write_text(json.dumps({'saved': 900.0, 'phase': 'holding', 'step': 3}))
+    assert read_resume(str(f), 600.0, 1000.0) is None                     # mission over

@@ -162,3 +162,35 @@ def test_bag_writer_round_trip(tmp_path):
     msgs = read_bag(str(tmp_path / 'bag'))
     assert [m.data for _, _, _, m in msgs] == ['m0', 'm1', 'm2']
     assert (tmp_path / 'bag' / 'bag.mcap').exists()
+
+
+# ----------------------------------------------------------------------------- the node itself
+@pytest.mark.ros
+@pytest.mark.parametrize('args,needle', [
+    (['-p', 'scenario:=/no/such/scenario.yaml'], 'cannot read scenario'),
+    (['-p', 'time_scale:=-2.0'], 'parameter time_scale'),
+    (['-p', 'map:=no_such_map'], 'parameter map'),
+    (['-p', 'speed:=fast'], 'parameter speed'),
+])
+def test_sim_node_bad_input_one_line(ros_env, args, needle):
+    import os
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, '-m', 'sim_bridge.sim_node', '--ros-args'] + args, capture_output=True,
+                       text=True, timeout=60, env=os.environ.copy())
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], r.stderr
+    assert lines[0].startswith('sim-bridge:') and 'Traceback' not in r.stderr + r.stdout
+
+
+@pytest.mark.ros
+def test_sim_node_bad_scenario_content_one_line(ros_env, tmp_path):
+    import os
+    import subprocess
+    import sys
+    f = tmp_path / 's.yaml'
+    f.write_text('edges: [{edge: [1, 17], passable: false}]\n')
+    r = subprocess.run([sys.executable, '-m', 'sim_bridge.sim_node', '--ros-args', '-p', f'scenario:={f}'],
+                       capture_output=True, text=True, timeout=60, env=os.environ.copy())
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and 'is not an edge' in lines[0], r.stderr
