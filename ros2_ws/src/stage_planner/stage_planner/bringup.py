@@ -6,8 +6,8 @@ of the mission, then stop every child (SIGINT, then SIGTERM, then SIGKILL).
         --scenario sim_bridge/config/simple_blocked.yaml --time-scale 20 --out /tmp/run
 
 The node list is :func:`stage_planner.nodes_spec.node_list` (the launch files use the same one).
-The end of the mission is read from the sim bridge's log of its MissionStatus (bringup stays free
-of rclpy). Exit: 0 captured, 1 mission timeout / --timeout / a child died, 2 bad arguments.
+The end of the mission is the first MissionStatus that is not 'running', received over DDS by a
+helper child (``sim_bridge.mission_watch_node``; bringup itself stays free of rclpy). Exit: 0 captured, 1 mission timeout / --timeout / a child died, 2 bad arguments.
 """
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ from .nodes_spec import BringupConfig, NodeSpec, command, node_list, params_yaml
 from .planner_config import TIMINGS
 
 _END = re.compile(r'mission (captured|timeout|aborted) at step (\d+)')
+WATCH = NodeSpec('mission_watch', 'sim_bridge', '', 'sim_bridge.mission_watch_node', '', ())
 
 
 def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
@@ -117,7 +118,7 @@ def run(cfg: BringupConfig, timeout: float, quiet: bool = False, linger_s: float
             with lock:
                 print(f'[{child.spec.label}] {line}', flush=True)
         m = _END.search(line)
-        if m and child.spec.module == 'sim_bridge.sim_node':
+        if m and child.spec.module == WATCH.module:
             result.update(state=m.group(1), step=int(m.group(2)))
             done.set()
 
@@ -131,9 +132,12 @@ def run(cfg: BringupConfig, timeout: float, quiet: bool = False, linger_s: float
             log = os.path.join(cfg.out_dir, 'logs', f'{s.label.replace("/", "_")}.log')
             os.makedirs(os.path.dirname(log), exist_ok=True)
             children.append(Child(s, command(s, pfile, sys.executable), log, sink))
+        # the mission's end comes from /stage/mission_status, watched by a helper node
+        children.append(Child(WATCH, [sys.executable, '-m', WATCH.module], os.path.join(cfg.out_dir, 'logs',
+                                                                                      'mission_watch.log'), sink))
         end = time.monotonic() + timeout
         while not done.is_set() and time.monotonic() < end:
-            dead = [c for c in children if c.proc.poll() is not None]
+            dead = [c for c in children if c.proc.poll() is not None and c.spec is not WATCH]
             if dead:
                 result.update(state='child_exited', failed=dead[0].spec.label, code=dead[0].proc.returncode)
                 break

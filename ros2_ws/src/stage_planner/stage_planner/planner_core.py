@@ -455,8 +455,8 @@ class PlannerCore:
             if k is None or self.kn.status[k] != EdgeStatus.PASSABLE:
                 target = self.node
         self.goal = target
-        if target == self.node:     # stay: the move is instantaneous
-            return self._publish_state(now) + self._arrive(now)
+        if target == self.node:     # stay: the goal is the current node (current heading); the move is instantaneous
+            return [SendGoal(self.goal_pose())] + self._publish_state(now) + self._arrive(now)
         self.phase, self.phase_since = Phase.NAVIGATING, now
         d = math.inf
         if self.pose is not None:

@@ -1,0 +1,51 @@
+"""``python -m sim_bridge.mission_watch_node``: wait for the end of a STAGE mission over DDS.
+
+Subscribes ``/stage/mission_status`` (transient local, validated); on the first status that is not
+``running`` prints ``mission <state> at step <n>`` (and the capture time) on stdout and exits 0.
+``stage-bringup`` runs it as a child to know when the mission is over (bringup itself stays free
+of rclpy).
+"""
+from __future__ import annotations
+
+import sys
+from typing import List, Optional
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from stage_msgs_py.ros import make_subscription
+
+
+class MissionWatch(Node):
+    def __init__(self):
+        super().__init__('mission_watch')
+        self.final = None
+        self.sub = make_subscription(self, 'mission_status', self._on_status)
+
+    def _on_status(self, msg) -> None:
+        if msg.state != 'running' and self.final is None:
+            self.final = msg
+            extra = f', capture time {msg.capture_time}' if msg.capture_time is not None else ''
+            print(f'mission {msg.state} at step {msg.step}{extra}', flush=True)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    rclpy.init(args=list(sys.argv if argv is None else argv))
+    node = MissionWatch()
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    try:
+        while rclpy.ok() and node.final is None:
+            ex.spin_once(timeout_sec=0.2)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0 if node.final is not None else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
