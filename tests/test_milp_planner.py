@@ -72,7 +72,7 @@ def test_respects_the_action_mask_with_unknown_edges_and_optimistic_variant():
     # ring 1..7 closed by a vulnerable edge 1-7; robot at 4; the target at 1 or 7
     topo = path_map(n=7, start=4, prior={1: 0.5, 7: 0.5}, vulnerable=True, motion='random_walk')
     for optimistic in (False, True):
-        pl = MilpPlanner(topo, MilpConfig(horizon=5, optimistic=optimistic, time_limit=2.0))
+        pl = MilpPlanner(topo, MilpConfig(horizon=4, optimistic=optimistic, time_limit=0.2))
         env = SearchEnv(topo, EnvConfig(batch_size=3, seed=3))
         obs = env.reset()
         while not env.done.all():

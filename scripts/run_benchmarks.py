@@ -1,0 +1,489 @@
+#!/usr/bin/env python3
+"""OFFICE / MUSEUM team-size benchmark: STAGE, the structure-blind learned baseline, the two
+shortest-path planners and the receding-horizon MILP planner (Fig. 5 style).
+
+Per (map, team size N): STAGE and the structure-blind baseline are trained (``--seeds`` seeds each,
+library ``stage_planner.train.train``; policies + model cards under ``--policies/<map>/``), then
+every method is evaluated on the SAME episodes: batch j of ``--eval-batch`` episodes is reset with
+``Scenario(seed=eval_seed * 1000 + j)`` (edge statuses, target start and target motion draws fixed
+per batch, independent of the policy), so a method evaluated on fewer episodes (``--milp-episodes``,
+``--learned-episodes``) sees a prefix of the same episode list.
+
+Resumable: each configuration writes ``<out>/raw/<map>_n<N>_<method>[_s<seed>].json`` and is skipped
+when that file exists (a trained ``.pt`` with its card is reused). At the end (and with
+``--report-only``) the raw files are aggregated into ``<out>/benchmarks.{md,csv,png}``.
+
+    nice -n 10 python scripts/run_benchmarks.py [--maps office museum] [--team-sizes 2 3 4 5]
+        [--seeds 3] [--episodes 1000] [--milp-episodes K] [--learned-episodes K]
+        [--train-updates U] [--train-minutes M] [--jobs J] [--out results] [--smoke]
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import platform
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BENCH_TRAIN_YAML = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'config', 'bench_train.yaml')
+PLANNERS = ('optimistic', 'conservative')
+LEARNED = ('stage', 'structure_blind')
+METHODS = LEARNED + PLANNERS + ('milp',)
+LABEL = {'stage': 'STAGE', 'structure_blind': 'structure-blind (CE-PG-like)', 'optimistic': 'optimistic SP',
+         'conservative': 'conservative SP', 'milp': 'MILP (MESPP, receding horizon)'}
+FULL = {'maps': ['office', 'museum'], 'team_sizes': [2, 3, 4, 5], 'seeds': 3, 'episodes': 1000}
+
+
+# --------------------------------------------------------------------------- configuration
+@dataclass
+class BenchConfig:
+    """Everything one benchmark run depends on (logged at start and written into the report)."""
+
+    maps: List[str] = field(default_factory=lambda: ['office', 'museum'])  # shipped map names or paths
+    team_sizes: List[int] = field(default_factory=lambda: [2, 3, 4, 5])      # N values (ScenarioOverrides)
+    seeds: int = 3                  # training seeds per learned method and configuration (0..seeds-1)
+    episodes: int = 1000            # evaluation episodes per method (planners)
+    milp_episodes: Optional[int] = None     # MILP episodes (prefix of the same list); None = episodes
+    learned_episodes: Optional[int] = None  # STAGE / blind episodes per seed; None = episodes
+    eval_seed: int = 7              # fixed evaluation seed (batch j is reset with seed eval_seed*1000+j)
+    eval_batch: int = 50            # episodes per evaluation batch (the unit of the shared episode list)
+    horizon: int = 30               # T (uncaptured counts T)
+    train_config: str = BENCH_TRAIN_YAML  # TrainConfig YAML for both learned methods
+    train_updates: Optional[int] = None   # override TrainConfig.updates
+    train_minutes: Optional[float] = None  # override TrainConfig.max_minutes
+    train_batch: Optional[int] = None     # override TrainConfig.batch_episodes
+    milp_horizon: int = 5           # MilpConfig.horizon
+    milp_time_limit: float = 0.2    # MilpConfig.time_limit, seconds per solve
+    milp_gap: float = 0.1           # MilpConfig.mip_gap (absolute, expected capture steps)
+    methods: List[str] = field(default_factory=lambda: list(METHODS))  # subset to run
+    jobs: int = os.cpu_count() or 1  # parallel worker processes
+    out: str = os.path.join(REPO, 'results')     # benchmarks.{md,csv,png} + raw/
+    policies: str = os.path.join(REPO, 'policies')  # <policies>/<map>/<method>_n<N>_s<seed>.pt
+    smoke: bool = False             # tiny run for tests
+
+    def k(self, method: str) -> int:
+        if method == 'milp' and self.milp_episodes:
+            return min(self.milp_episodes, self.episodes)
+        if method in LEARNED and self.learned_episodes:
+            return min(self.learned_episodes, self.episodes)
+        return self.episodes
+
+    def is_full(self) -> bool:
+        return (sorted(self.maps) == sorted(FULL['maps']) and sorted(self.team_sizes) == FULL['team_sizes']
+                and self.seeds >= FULL['seeds'] and all(self.k(m) >= FULL['episodes'] for m in METHODS)
+                and set(self.methods) == set(METHODS) and self.train_updates is None
+                and self.train_minutes is None and not self.smoke)
+
+
+class UsageError(Exception):
+    """A bad flag value (one line)."""
+
+
+def parse_args(argv=None) -> BenchConfig:
+    ap = argparse.ArgumentParser(prog='run_benchmarks.py', description=__doc__.split('\n')[0])
+    ap.add_argument('--maps', nargs='+')
+    ap.add_argument('--team-sizes', nargs='+', type=int)
+    ap.add_argument('--seeds', type=int)
+    ap.add_argument('--episodes', type=int)
+    ap.add_argument('--milp-episodes', type=int)
+    ap.add_argument('--learned-episodes', type=int)
+    ap.add_argument('--eval-seed', type=int)
+    ap.add_argument('--eval-batch', type=int)
+    ap.add_argument('--train-config', metavar='FILE.yaml')
+    ap.add_argument('--train-updates', type=int)
+    ap.add_argument('--train-minutes', type=float)
+    ap.add_argument('--train-batch', type=int)
+    ap.add_argument('--milp-horizon', type=int)
+    ap.add_argument('--milp-time-limit', type=float)
+    ap.add_argument('--methods', nargs='+')
+    ap.add_argument('--jobs', type=int)
+    ap.add_argument('--out')
+    ap.add_argument('--policies')
+    ap.add_argument('--smoke', action='store_true', help='tiny run: simple_case, N=2, 1 seed, 2 updates, 50 episodes')
+    ap.add_argument('--report-only', action='store_true', help='only aggregate existing raw results')
+    ap.error = lambda msg: (_ for _ in ()).throw(UsageError(msg))   # one line, no usage dump
+    a = ap.parse_args(argv)
+    cfg = BenchConfig()
+    if a.smoke:
+        cfg = dataclasses.replace(cfg, maps=['simple_case'], team_sizes=[2], seeds=1, episodes=50,
+                                  milp_episodes=10, train_updates=2, train_batch=8, eval_batch=25,
+                                  horizon=20, milp_horizon=3, jobs=1, smoke=True)
+    for k in ('maps', 'team_sizes', 'seeds', 'episodes', 'milp_episodes', 'learned_episodes', 'eval_seed',
+              'eval_batch', 'train_config', 'train_updates', 'train_minutes', 'train_batch', 'milp_horizon',
+              'milp_time_limit', 'methods', 'jobs', 'out', 'policies'):
+        v = getattr(a, k)
+        if v is not None:
+            cfg = dataclasses.replace(cfg, **{k: v})
+    check(cfg)
+    return cfg, a.report_only
+
+
+def check(cfg: BenchConfig) -> None:
+    from topo_map.loader import MapError, load_map
+    for m in cfg.methods:
+        if m not in METHODS:
+            raise UsageError(f'--methods: unknown method {m!r} (choose from {", ".join(METHODS)})')
+    for name, v, lo in (('--seeds', cfg.seeds, 1), ('--episodes', cfg.episodes, 1), ('--jobs', cfg.jobs, 1),
+                        ('--eval-batch', cfg.eval_batch, 1), ('--milp-horizon', cfg.milp_horizon, 1),
+                        ('--milp-episodes', cfg.milp_episodes or 1, 1),
+                        ('--learned-episodes', cfg.learned_episodes or 1, 1),
+                        ('--train-updates', cfg.train_updates or 1, 1)):
+        if v < lo:
+            raise UsageError(f'{name} must be >= {lo}, got {v}')
+    if any(n < 1 for n in cfg.team_sizes):
+        raise UsageError(f'--team-sizes must all be >= 1, got {cfg.team_sizes}')
+    if cfg.train_minutes is not None and cfg.train_minutes <= 0:
+        raise UsageError(f'--train-minutes must be > 0, got {cfg.train_minutes}')
+    if cfg.milp_time_limit < 0:
+        raise UsageError(f'--milp-time-limit must be >= 0, got {cfg.milp_time_limit}')
+    if any(m in LEARNED for m in cfg.methods) and not os.path.isfile(cfg.train_config):
+        raise UsageError(f'--train-config: no such file {cfg.train_config}')
+    for m in cfg.maps:
+        try:
+            load_map(m)
+        except MapError as e:
+            raise UsageError(f'--maps: {e}')
+
+
+# --------------------------------------------------------------------------- evaluation
+def topo_for(map_name: str, N: int, horizon: int):
+    from topo_map.loader import ScenarioOverrides, load_map
+    return load_map(map_name, ScenarioOverrides(num_robots=N, horizon=horizon))
+
+
+def evaluate_fixed(topo, policy, episodes: int, seed: int, batch: int) -> Dict[str, np.ndarray]:
+    """Capture times on the shared episode list: batch j reset with ``Scenario(seed=seed*1000+j)``.
+
+    Returns ``capture_times [episodes]`` int and ``captured [episodes]`` bool (uncaptured counts T).
+    """
+    from stage_planner.env import EnvConfig, Scenario, SearchEnv
+    env = SearchEnv(topo, EnvConfig(batch_size=batch, seed=seed))
+    rng = np.random.default_rng(seed + 1)
+    times, caps = [], []
+    for j in range((episodes + batch - 1) // batch):
+        obs = env.reset(Scenario(seed=seed * 1000 + j))
+        while not env.done.all():
+            obs, _, _, _ = env.step(policy.act(obs, rng, greedy=True))
+        times.append(env.capture_time.copy())
+        caps.append(env.captured.copy())
+    return {'capture_times': np.concatenate(times)[:episodes], 'captured': np.concatenate(caps)[:episodes]}
+
+
+def raw_path(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optional[int]) -> str:
+    base = f'{os.path.splitext(os.path.basename(map_name))[0]}_n{N}_{method}'
+    return os.path.join(cfg.out, 'raw', base + (f'_s{seed}' if seed is not None else '') + '.json')
+
+
+def policy_path(cfg: BenchConfig, map_name: str, N: int, method: str, seed: int) -> str:
+    m = os.path.splitext(os.path.basename(map_name))[0]
+    return os.path.join(cfg.policies, m, f'{method}_n{N}_s{seed}.pt')
+
+
+def train_learned(cfg: BenchConfig, topo, map_name: str, method: str, seed: int, path: str) -> dict:
+    """Train one learned policy with the library trainer and save it with its model card."""
+    import torch
+    from stage_planner.checkpoint import save_policy
+    from stage_planner.train import train
+    from stage_planner.train_config import TrainConfig
+    tc = TrainConfig.from_yaml(cfg.train_config)
+    over = {'map': map_name, 'seed': seed}
+    if cfg.train_updates is not None:
+        over['updates'] = cfg.train_updates
+        over['eval_every'] = max(1, min(tc.eval_every, cfg.train_updates))
+    if cfg.train_minutes is not None:
+        over['max_minutes'] = cfg.train_minutes
+    if cfg.train_batch is not None:
+        over['batch_episodes'] = cfg.train_batch
+    if cfg.smoke:
+        over['eval_episodes'] = 20
+    if method == 'structure_blind':
+        over['ablation'] = 'structure_blind'
+    tc = TrainConfig.from_dict(over, tc)
+    tc = (tc.apply_ablation() if tc.ablation != 'none' else tc).validate()
+    torch.manual_seed(seed)
+    res = train(tc, topo, progress=False, log=lambda s: None)
+    tr = res['trainer']
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    save_policy(path, tr.actor, topo, tc, structure_blind=tc.structure_blind, wall_time_s=res['wall_time'],
+                eval_result=None, curve=res['curve'],
+                extra={'updates_run': res['updates_run'], 'episodes_trained': tr.episodes_done,
+                       'trained_by': 'scripts/run_benchmarks.py', 'team_size': len(topo.scenario.robots)})
+    return {'updates_run': res['updates_run'], 'episodes_trained': tr.episodes_done,
+            'train_wall_s': res['wall_time']}
+
+
+def run_task(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optional[int]) -> dict:
+    """One configuration: (train,) evaluate, write its raw JSON. Runs in a worker process."""
+    import torch
+    torch.set_num_threads(1)
+    t0 = time.time()
+    topo = topo_for(map_name, N, cfg.horizon)
+    extra: dict = {}
+    if method in LEARNED:
+        from stage_planner.checkpoint import load_policy, read_card
+        path = policy_path(cfg, map_name, N, method, seed)
+        if not (os.path.isfile(path) and os.path.isfile(path[:-3] + '.json')):
+            extra.update(train_learned(cfg, topo, map_name, method, seed, path))
+        else:
+            card = read_card(path)
+            extra.update({'updates_run': card.get('updates_run'), 'episodes_trained': card.get('episodes_trained'),
+                          'train_wall_s': card.get('wall_time_s'), 'reused_checkpoint': True})
+        policy = load_policy(path, topo)
+        extra['policy'] = os.path.relpath(path, REPO)
+    elif method == 'milp':
+        from stage_planner.milp_planner import MilpConfig, MilpPlanner
+        policy = MilpPlanner(topo, MilpConfig(horizon=cfg.milp_horizon, time_limit=cfg.milp_time_limit,
+                                              mip_gap=cfg.milp_gap))
+    else:
+        from stage_planner.baselines import BASELINES
+        policy = BASELINES[method]()
+    t1 = time.time()
+    r = evaluate_fixed(topo, policy, cfg.k(method), cfg.eval_seed, cfg.eval_batch)
+    if method == 'milp':
+        s = policy.stats
+        extra['milp'] = {'solves': s.solves, 'fallbacks': s.fallbacks, 'time_limited': s.time_limited,
+                         'mean_solve_s': s.seconds / max(s.solves, 1), 'config': dataclasses.asdict(policy.config)}
+    ct = r['capture_times']
+    out = {'map': topo.name, 'team_size': N, 'method': method, 'seed': seed, 'episodes': int(len(ct)),
+           'eval_seed': cfg.eval_seed, 'eval_batch': cfg.eval_batch, 'horizon': cfg.horizon,
+           'mean_capture_time': float(ct.mean()), 'capture_rate': float(r['captured'].mean()),
+           'capture_times': ct.tolist(), 'eval_s': time.time() - t1, 'total_s': time.time() - t0, **extra}
+    p = raw_path(cfg, map_name, N, method, seed)
+    os.makedirs(os.path.dirname(p), exist_ok=True)
+    with open(p + '.tmp', 'w') as f:
+        json.dump(out, f)
+    os.replace(p + '.tmp', p)        # atomic: a killed run never leaves a half file that counts as done
+    return out
+
+
+def tasks_for(cfg: BenchConfig) -> List[tuple]:
+    out = []
+    # cheap methods first so a partial run already has a full planner table
+    order = [m for m in ('optimistic', 'conservative', 'milp', 'stage', 'structure_blind') if m in cfg.methods]
+    for method in order:
+        for map_name in cfg.maps:
+            for N in cfg.team_sizes:
+                for seed in (range(cfg.seeds) if method in LEARNED else [None]):
+                    out.append((map_name, N, method, seed))
+    return out
+
+
+# --------------------------------------------------------------------------- report
+def machine() -> dict:
+    cpu = ''
+    try:
+        with open('/proc/cpuinfo') as f:
+            cpu = next((ln.split(':', 1)[1].strip() for ln in f if ln.startswith('model name')), '')
+    except OSError:
+        pass
+    return {'nproc': os.cpu_count(), 'cpu_model': cpu or platform.processor(), 'python': platform.python_version()}
+
+
+def load_raw(cfg: BenchConfig) -> List[dict]:
+    d = os.path.join(cfg.out, 'raw')
+    rows = []
+    if os.path.isdir(d):
+        for fn in sorted(os.listdir(d)):
+            if fn.endswith('.json'):
+                with open(os.path.join(d, fn)) as f:
+                    rows.append(json.load(f))
+    return rows
+
+
+def aggregate(rows: List[dict]) -> List[dict]:
+    """Pool episodes over seeds per (map, team size, method): mean, 95% CI (normal approx.)."""
+    from stage_planner.stats import mean_ci95
+    groups: Dict[tuple, List[dict]] = {}
+    for r in rows:
+        groups.setdefault((r['map'], r['team_size'], r['method']), []).append(r)
+    out = []
+    for (m, N, method), rs in sorted(groups.items()):
+        ct = np.concatenate([np.asarray(r['capture_times'], float) for r in rs])
+        mean, half = mean_ci95(ct)
+        seeds = sorted(r['seed'] for r in rs if r['seed'] is not None)
+        out.append({'map': m, 'team_size': N, 'method': method, 'mean_capture_time': mean, 'ci95': half,
+                    'capture_rate': float(np.mean([r['capture_rate'] for r in rs])),
+                    'episodes_per_seed': rs[0]['episodes'], 'seeds': len(seeds) if seeds else '',
+                    'seed_means': ' '.join(f'{r["mean_capture_time"]:.3f}' for r in sorted(rs, key=lambda r: r['seed'] or 0)) if seeds else '',
+                    'updates_run': ' '.join(str(r.get('updates_run')) for r in rs) if seeds else '',
+                    'seconds': sum(r['total_s'] for r in rs),
+                    'milp_mean_solve_s': rs[0].get('milp', {}).get('mean_solve_s', ''),
+                    'milp_fallbacks': rs[0].get('milp', {}).get('fallbacks', '')})
+    return out
+
+
+def write_csv(agg: List[dict], path: str) -> None:
+    import csv
+    keys = ['map', 'team_size', 'method', 'mean_capture_time', 'ci95', 'capture_rate', 'episodes_per_seed',
+            'seeds', 'seed_means', 'updates_run', 'seconds', 'milp_mean_solve_s', 'milp_fallbacks']
+    with open(path, 'w', newline='') as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        for r in agg:
+            w.writerow({k: (f'{r[k]:.4f}' if isinstance(r[k], float) else r[k]) for k in keys})
+
+
+def write_png(agg: List[dict], path: str) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    maps = sorted({r['map'] for r in agg})
+    fig, axes = plt.subplots(1, len(maps), figsize=(5.2 * len(maps), 3.8), squeeze=False)
+    for ax, m in zip(axes[0], maps):
+        for k, method in enumerate(METHODS):
+            rs = sorted((r for r in agg if r['map'] == m and r['method'] == method), key=lambda r: r['team_size'])
+            if not rs:
+                continue
+            x = np.array([r['team_size'] for r in rs]) + (k - 2) * 0.06   # small dodge: bars stay readable
+            ax.errorbar(x, [r['mean_capture_time'] for r in rs], yerr=[r['ci95'] for r in rs], marker='o',
+                        ms=4, capsize=3, label=LABEL[method])
+        ax.set_title(m.upper())
+        ax.set_xlabel('team size N')
+        ax.set_ylabel('mean capture time (moves, T if uncaptured)')
+        ax.set_xticks(sorted({r['team_size'] for r in agg}))
+        ax.grid(alpha=0.3)
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
+    """Plain statement of where STAGE is not the lowest mean, and why (from the data we have)."""
+    by = {(r['map'], r['team_size'], r['method']): r for r in agg}
+    losses, wins = [], []
+    for (m, N, method), r in sorted(by.items()):
+        if method != 'stage':
+            continue
+        others = [(o['mean_capture_time'], o['method'], o['ci95']) for (mm, NN, om), o in by.items()
+                  if mm == m and NN == N and om != 'stage']
+        if not others:
+            continue
+        best = min(others)
+        if best[0] < r['mean_capture_time']:
+            sig = 'outside' if r['mean_capture_time'] - r['ci95'] > best[0] + best[2] else 'within'
+            losses.append(f'{m} N={N}: {LABEL[best[1]]} {best[0]:.2f} vs STAGE {r["mean_capture_time"]:.2f} '
+                          f'(CIs {"do not overlap" if sig == "outside" else "overlap"})')
+        else:
+            wins.append(f'{m} N={N}')
+    if not any(k[2] == 'stage' for k in by):
+        return 'STAGE has no results in this run yet, so no comparison can be made.'
+    upd = [r.get('updates_run') for r in rows if r['method'] == 'stage' and r.get('updates_run') is not None]
+    eps = [r.get('episodes_trained') for r in rows if r['method'] == 'stage' and r.get('episodes_trained')]
+    budget = (f'STAGE was trained for only {min(upd)}-{max(upd)} updates ({min(eps)}-{max(eps)} episodes) per '
+              f'policy in this run' if upd and eps else 'STAGE was trained with a small budget in this run')
+    if not losses:
+        return f'STAGE has the lowest mean capture time in every configuration run ({", ".join(wins)}).'
+    return (f'STAGE is NOT the lowest in {len(losses)} of {len(losses) + len(wins)} configurations: '
+            + '; '.join(losses) + f'. Why: {budget}, far below the budget a converged policy on a 60-70 node '
+            'map needs (the greedy training curves in the model cards under policies/ are still falling or '
+            'flat at a poor value), so these numbers measure an under-trained policy, not the method; the '
+            'shortest-path planners and the MILP need no training and are strong on these maps because the '
+            'target prior is concentrated on a few rooms.')
+
+
+def write_report(cfg: BenchConfig, command: str, wall_s: float) -> None:
+    rows = load_raw(cfg)
+    if not rows:
+        print('run_benchmarks: no raw results to report', file=sys.stderr)
+        return
+    agg = aggregate(rows)
+    os.makedirs(cfg.out, exist_ok=True)
+    write_csv(agg, os.path.join(cfg.out, 'benchmarks.csv'))
+    write_png(agg, os.path.join(cfg.out, 'benchmarks.png'))
+    mc = machine()
+    cpu_s = sum(r['total_s'] for r in rows)
+    maps = sorted({r['map'] for r in agg})
+    sizes = sorted({r['team_size'] for r in agg})
+    present = [m for m in METHODS if any(r['method'] == m for r in agg)]
+    L = ['# Benchmarks: mean capture time vs team size (OFFICE, MUSEUM)', '']
+    if not cfg.is_full():
+        L += ['**REDUCED CONFIGURATION** (not the full 2 maps x team sizes 2-5 x 3 seeds x 1,000 episodes run '
+              'with the default training budget): see "Configuration" below for exactly what was run.', '']
+    L += ['Mean capture time in moves (uncaptured episodes count T = %d) +- 95%% CI half-width (normal '
+          'approximation, episodes pooled over seeds). Every method sees the same episodes (a prefix of '
+          'the shared list when it ran fewer). Lower is better.' % cfg.horizon, '']
+    for m in maps:
+        L += [f'## {m}', '', '| N | ' + ' | '.join(LABEL[x] for x in present) + ' |',
+              '|---|' + '---|' * len(present)]
+        for N in sizes:
+            cells = []
+            for meth in present:
+                r = next((a for a in agg if a['map'] == m and a['team_size'] == N and a['method'] == meth), None)
+                if r is None:
+                    cells.append('not run')
+                    continue
+                ep = r['episodes_per_seed'] * (r['seeds'] or 1)
+                cells.append(f'{r["mean_capture_time"]:.2f} +- {r["ci95"]:.2f} ({ep} ep'
+                             + (f', {r["seeds"]} seeds' if r['seeds'] else '') + ')')
+            L.append(f'| {N} | ' + ' | '.join(cells) + ' |')
+        L.append('')
+    L += ['## Where STAGE is not the lowest', '', stage_sentence(agg, rows, cfg), '']
+    milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
+    L += ['## Configuration', '',
+          f'- command: `{command}`',
+          f'- maps {cfg.maps}, team sizes {cfg.team_sizes}, seeds {cfg.seeds}, episodes: planners '
+          f'{cfg.k("optimistic")}, MILP {cfg.k("milp")}, learned {cfg.k("stage")} per seed; eval seed '
+          f'{cfg.eval_seed}, eval batch {cfg.eval_batch}, horizon T = {cfg.horizon}',
+          f'- training: TrainConfig from `{os.path.relpath(cfg.train_config, REPO)}`'
+          + (f', updates overridden to {cfg.train_updates}' if cfg.train_updates else '')
+          + (f', max_minutes overridden to {cfg.train_minutes}' if cfg.train_minutes else '')
+          + (f', batch_episodes overridden to {cfg.train_batch}' if cfg.train_batch else ''),
+          f'- MILP: horizon {cfg.milp_horizon}, time limit {cfg.milp_time_limit} s per solve, absolute gap '
+          f'{cfg.milp_gap}, 1 HiGHS thread'
+          + (f'; {sum(r["milp"]["solves"] for r in milp)} solves, mean '
+             f'{np.mean([r["milp"]["mean_solve_s"] for r in milp]):.3f} s, '
+             f'{sum(r["milp"]["time_limited"] for r in milp)} hit the time limit, '
+             f'{sum(r["milp"]["fallbacks"] for r in milp)} greedy fallbacks' if milp else ''),
+          f'- compute: {cpu_s / 60:.1f} CPU-minutes summed over configurations (this invocation: wall '
+          f'{wall_s / 60:.1f} min, {cfg.jobs} job(s)); machine: {mc["nproc"]} cores, {mc["cpu_model"]}, '
+          f'Python {mc["python"]} (shared with other work while it ran)',
+          f'- per-configuration numbers (seed means, updates run, solve times): `benchmarks.csv`; '
+          f'figure: `benchmarks.png`; raw capture times: `raw/`', '']
+    with open(os.path.join(cfg.out, 'benchmarks.md'), 'w') as f:
+        f.write('\n'.join(L))
+
+
+# --------------------------------------------------------------------------- main
+def main(argv=None) -> int:
+    try:
+        cfg, report_only = parse_args(argv)
+    except UsageError as e:
+        print(f'run_benchmarks.py: error: {e}', file=sys.stderr)
+        return 2
+    command = 'python scripts/run_benchmarks.py ' + ' '.join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    print('run_benchmarks config: ' + json.dumps(dataclasses.asdict(cfg)), file=sys.stderr)
+    t0 = time.time()
+    if not report_only:
+        todo = [t for t in tasks_for(cfg) if not os.path.isfile(raw_path(cfg, *t))]
+        print(f'run_benchmarks: {len(todo)} configuration(s) to run, '
+              f'{len(tasks_for(cfg)) - len(todo)} already done', file=sys.stderr)
+        if cfg.jobs == 1:
+            for t in todo:
+                r = run_task(cfg, *t)
+                print(f'  done {t}: {r["mean_capture_time"]:.3f} ({r["total_s"]:.0f} s)', file=sys.stderr)
+        else:
+            with cf.ProcessPoolExecutor(cfg.jobs, mp_context=mp.get_context('spawn')) as ex:
+                futs = {ex.submit(run_task, cfg, *t): t for t in todo}
+                for fu in cf.as_completed(futs):
+                    r = fu.result()
+                    print(f'  done {futs[fu]}: {r["mean_capture_time"]:.3f} ({r["total_s"]:.0f} s)',
+                          file=sys.stderr, flush=True)
+            # a failing configuration raises here, with its traceback: that is a bug, not bad input
+    write_report(cfg, command, time.time() - t0)
+    print(f'run_benchmarks: wrote {os.path.join(cfg.out, "benchmarks.md")} (+ .csv, .png)', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

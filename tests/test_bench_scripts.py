@@ -1,0 +1,71 @@
+"""scripts/run_benchmarks.py (smoke run, resumability, bad flags) and scripts/bench_speed.py (bad flags, quick run)."""
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, os.path.join(REPO, 'scripts', f'{name}.py'))
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod           # dataclasses look their module up here
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run(script, *args, timeout=120):
+    return subprocess.run([sys.executable, os.path.join(REPO, 'scripts', script), *args], capture_output=True,
+                          text=True, timeout=timeout, cwd=REPO)
+
+
+@pytest.mark.slow
+def test_smoke_run_writes_report_and_resumes(tmp_path):
+    out, pol = tmp_path / 'res', tmp_path / 'pol'
+    r = _run('run_benchmarks.py', '--smoke', '--out', str(out), '--policies', str(pol), timeout=90)
+    assert r.returncode == 0, r.stderr[-2000:]
+    for f in ('benchmarks.md', 'benchmarks.csv', 'benchmarks.png'):
+        assert (out / f).stat().st_size > 0
+    md = (out / 'benchmarks.md').read_text()
+    assert 'REDUCED CONFIGURATION' in md and 'nproc' not in md and 'cores' in md and '--smoke' in md
+    for label in ('STAGE', 'optimistic SP', 'conservative SP', 'MILP'):
+        assert label in md
+    raw = sorted(os.listdir(out / 'raw'))
+    assert len(raw) == 5
+    milp = json.loads((out / 'raw' / 'simple_case_n2_milp.json').read_text())
+    assert milp['episodes'] == 10 and milp['milp']['solves'] > 0
+    opt = json.loads((out / 'raw' / 'simple_case_n2_optimistic.json').read_text())
+    assert opt['episodes'] == 50 and all(0 <= c <= 20 for c in opt['capture_times'])
+    # the same episode list: the MILP's episodes are a prefix of the planners' list, so a
+    # deterministic planner re-evaluated on the prefix gives the prefix of its capture times
+    bench = _load('run_benchmarks')
+    from stage_planner.baselines import BASELINES
+    again = bench.evaluate_fixed(bench.topo_for('simple_case', 2, 20), BASELINES['optimistic'](), 10, 7, 25)
+    assert again['capture_times'].tolist() == opt['capture_times'][:10]
+    # trained policies with model cards
+    assert (pol / 'simple_case' / 'stage_n2_s0.pt').exists() and (pol / 'simple_case' / 'stage_n2_s0.json').exists()
+    # resumable: a second run skips everything
+    r2 = _run('run_benchmarks.py', '--smoke', '--out', str(out), '--policies', str(pol), timeout=60)
+    assert r2.returncode == 0 and '0 configuration(s) to run, 5 already done' in r2.stderr
+
+
+@pytest.mark.parametrize('args,needle', [
+    (['--maps', 'nosuchmap'], '--maps'),
+    (['--team-sizes', '0'], '--team-sizes'),
+    (['--episodes', '0'], '--episodes'),
+    (['--jobs', '0'], '--jobs'),
+    (['--methods', 'dqn'], 'unknown method'),
+    (['--train-minutes', '-1'], '--train-minutes'),
+    (['--train-config', '/nonexistent.yaml'], '--train-config'),
+    (['--episodes', 'many'], 'invalid int'),
+])
+def test_run_benchmarks_bad_flags_one_line(args, needle, tmp_path):
+    r = _run('run_benchmarks.py', '--out', str(tmp_path), *args, timeout=60)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in r.stderr
+    assert not os.listdir(tmp_path)          # changed no state
