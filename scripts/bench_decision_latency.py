@@ -15,7 +15,6 @@ In lockstep only the LAST robot to arrive decides on its own odometry (the other
 RobotState arrives), so --timing async is the default here: every decision is odometry-triggered.
 """
 import argparse
-import dataclasses
 import glob
 import json
 import os

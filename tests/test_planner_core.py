@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.loopback import Loopback, pure_rollout
-from sim_bridge.sim_core import SimConfig, SimScenario, scenario_from_dict
+from sim_bridge.sim_core import scenario_from_dict
 from stage_msgs_py.codec import EdgeStatus, MissionStatus, RobotState, TargetFound, to_json
 from stage_planner.baselines import BASELINES
 from stage_planner.planner_config import PlannerConfig
@@ -317,3 +317,24 @@ def test_watchdog_reports_sim_blocked_edge_and_replans(topo, policy):
     assert all(c.kn.status[k] == 2 for c in lb.cores.values())
     # 5-8 is the only way round once 3-16 is blocked: the team cannot reach 17 and runs out of time
     assert lb.sim.state == 'timeout'
+
+
+def test_checkpoint_policy_through_the_runtime(topo, tmp_path):
+    """A learned actor loaded from a checkpoint (the path the planner node takes for policy:=FILE.pt)
+    drives the runtime to exactly the pure environment's nodes."""
+    import torch
+    from stage_planner.checkpoint import save_policy
+    from stage_planner.observation import MapStatic
+    from stage_planner.planner_config import load_policy_spec
+    from stage_planner.train import build_models
+    from stage_planner.train_config import TrainConfig
+    torch.manual_seed(1)
+    actor, _ = build_models(TrainConfig(), MapStatic.from_topo(topo))
+    path = str(tmp_path / 'rand.pt')
+    save_policy(path, actor, topo, TrainConfig())
+    pol = load_policy_spec(path, topo)
+    for passable in (True, False):
+        sc = scen(topo, passable)
+        lb = Loopback(topo, pol, sc, planner_cfg=CFG)
+        lb.run(900.0)
+        assert lb.sim.node_sequence() == pure_rollout(topo, pol, sc, sc.seed)

@@ -1,5 +1,4 @@
 """Planner parameters: validation (pure) and the node's ONE-line stderr + non-zero exit per bad value."""
-import dataclasses
 import os
 import subprocess
 import sys

@@ -5,8 +5,8 @@ same nodes with the same parameters. Pure: imports neither rclpy nor launch.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
-from typing import Any, Dict, List, Optional, Tuple
+from dataclasses import dataclass
+from typing import Any, Dict, List, Tuple
 
 PLANNER_NAV_TIMEOUT_S = 20.0     # at time_scale 1; divided by time_scale (>= MIN_TIMEOUT_S)
 PLANNER_TEAMMATE_TIMEOUT_S = 30.0

@@ -10,7 +10,7 @@ import dataclasses
 import math
 import os
 from dataclasses import dataclass, fields
-from typing import Any, Dict, Optional
+from typing import Any, Dict
 
 TIMINGS = ('lockstep', 'async')
 GOAL_BACKENDS = ('pose_topic',)   # 'navigate_to_pose' can be added where nav2_msgs exists

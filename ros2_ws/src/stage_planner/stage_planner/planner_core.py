@@ -34,7 +34,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Dict, List, Optional
 
 import numpy as np
 
@@ -43,7 +43,7 @@ from stage_msgs_py.codec import (EdgeStatus as EdgeMsg, MessageError, MissionSta
 from topo_map.graph_state import EdgeStatus
 from topo_map.map_model import TopoMap
 
-from .arrival import OdomFilter, at_node, edge_yaw, max_edge_length
+from .arrival import OdomFilter, edge_yaw, max_edge_length
 from .edge_probe import EdgeProbe, TopicEdgeProbe
 from .goal_backend import PoseGoal
 from .planner_config import PlannerConfig, arrival_radius_for
@@ -93,11 +93,6 @@ class Teammate:
     alive: bool = True
     heard: float = -math.inf       # wall time of the last valid message
     history: Dict[int, int] = field(default_factory=dict)   # step -> dense node
-
-
-# --------------------------------------------------------------------------- decisions
-Decider = Callable[[np.ndarray, np.ndarray, np.ndarray, int], np.ndarray]
-"""``decide(status [E], positions [N], belief [n], t) -> [N]`` action slots (B = 1 inside)."""
 
 
 class PlannerCore:

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import enum
 import math
-from typing import Optional
-
 
 class WatchdogVerdict(enum.Enum):
     OK = 'ok'
