@@ -167,3 +167,38 @@ def test_eq13_entropy_term_increases_entropy_when_advantage_zero():
     assert h1 > h0
     h0, h1 = _eq13_expected_grad_step(beta=0.0)
     assert h1 == pytest.approx(h0)
+
+
+@pytest.mark.parametrize('estimator', ['eq13', 'analytic'])
+def test_trainer_actor_loss_raises_entropy_when_advantage_zero(estimator):
+    """The trainer's loss (Eq. 13) with A = 0: one gradient step increases the policy entropy
+    (Monte-Carlo over many sampled actions for the sampled estimator); beta = 0 gives no gradient."""
+    from stage_planner.train import actor_loss
+    torch.manual_seed(0)
+    base = torch.tensor([[2.0, 0.5, -1.0, 0.0]])
+    mask = torch.tensor([[True, True, True, False]])
+    S = 20000
+    logits = base.repeat(S, 1).view(S, 1, 4).clone().requires_grad_(True)
+    m = mask.repeat(S, 1).view(S, 1, 4)
+    logp = masked_log_probs(logits, m)
+    g = torch.Generator().manual_seed(1)
+    actions = torch.multinomial(logp.detach().exp().view(S, 4), 1, generator=g).view(S, 1)
+    adv = torch.zeros(S, 1)
+    actor_loss(logp, actions, m, adv, beta=0.5, estimator=estimator).backward()
+    step = logits.grad.sum(0)                    # total gradient on the shared logits
+    h0 = masked_entropy(masked_log_probs(base, mask), mask)
+    h1 = masked_entropy(masked_log_probs(base - 0.5 * step, mask), mask)
+    assert h1 > h0 + 1e-3
+    logits.grad = None
+    logp = masked_log_probs(logits, m)
+    actor_loss(logp, actions, m, adv, beta=0.0, estimator=estimator).backward()
+    assert torch.allclose(logits.grad, torch.zeros_like(logits.grad))
+
+
+def test_trainer_actor_loss_follows_advantage():
+    from stage_planner.train import actor_loss
+    logits = torch.zeros(1, 1, 3, requires_grad=True)
+    mask = torch.ones(1, 1, 3, dtype=torch.bool)
+    logp = masked_log_probs(logits, mask)
+    actor_loss(logp, torch.tensor([[1]]), mask, torch.tensor([[1.0]]), beta=0.0).backward()
+    assert logits.grad[0, 0, 1] < 0 < logits.grad[0, 0, 0]   # descent raises the chosen slot

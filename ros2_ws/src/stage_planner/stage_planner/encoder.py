@@ -61,12 +61,17 @@ class _GATStack(nn.Module):
         self.layers = nn.ModuleList(GATLayer(hidden, hidden // heads, heads) for _ in range(layers))
 
     def forward(self, h: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
+        n = adj.shape[-1]
+        # one edge-list extraction shared by all layers when they take the sparse path
+        edges = adj.nonzero(as_tuple=True) if self.layers and n > self.layers[0].sparse_threshold else None
         for layer in self.layers:
-            h = h + F.elu(layer(h, adj))
+            h = h + F.elu(layer(h, adj, edges=edges))
         return h
 
 
 def _with_self_loops(adj: torch.Tensor) -> torch.Tensor:
+    if adj.diagonal(dim1=-2, dim2=-1).all():      # O(n) check: the observation already has them
+        return adj
     n = adj.shape[-1]
     return adj | torch.eye(n, dtype=torch.bool, device=adj.device)
 

@@ -55,7 +55,9 @@ class GATLayer(nn.Module):
     def out_dim(self) -> int:
         return self.heads * self.out_ch if self.concat else self.out_ch
 
-    def forward(self, x: torch.Tensor, adj: torch.Tensor, sparse: bool | None = None) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, adj: torch.Tensor, sparse: bool | None = None,
+                edges: tuple | None = None) -> torch.Tensor:
+        """``edges``: optional ``adj.nonzero(as_tuple=True)`` cached by the caller (sparse path)."""
         B, n, _ = x.shape
         Ba = adj.shape[0]
         if B % Ba:
@@ -66,7 +68,7 @@ class GATLayer(nn.Module):
         a_dst = (z * self.att_dst).sum(-1)          # [B, n, H]
         use_sparse = (n > self.sparse_threshold) if sparse is None else sparse
         if use_sparse:
-            out = self._sparse(z, a_src, a_dst, adj)
+            out = self._sparse(z, a_src, a_dst, adj, edges)
         else:
             out = self._dense(z, a_src, a_dst, adj)   # [B, n, H, C]
         out = out.reshape(B, n, H * C) if self.concat else out.mean(dim=2)
@@ -87,11 +89,11 @@ class GATLayer(nn.Module):
         alpha = alpha.view(B, H, n, n)
         return torch.matmul(alpha, z.permute(0, 2, 1, 3)).permute(0, 2, 1, 3)   # [B, n, H, C]
 
-    def _sparse(self, z, a_src, a_dst, adj):
+    def _sparse(self, z, a_src, a_dst, adj, edges=None):
         B, n, H, C = z.shape
         Ba = adj.shape[0]
         G = B // Ba
-        ab, dst, src = adj.nonzero(as_tuple=True)                 # edges of the Ba adjacencies
+        ab, dst, src = adj.nonzero(as_tuple=True) if edges is None else edges   # edges of the Ba adjacencies
         # replicate the edge list for the G graphs that share each adjacency
         g = torch.arange(G, device=z.device)
         gb = (ab.unsqueeze(0) * G + g.unsqueeze(1)).reshape(-1)    # graph index per edge copy

@@ -36,14 +36,20 @@ def belief_distance_features(obs: Obs) -> np.ndarray:
     Why: the k-hop GAT sees only k hops, so on a long corridor both neighbours of a robot look
     identical; these features break that symmetry (which way the belief mass lies) for any map size.
     """
-    n = obs.belief.shape[1]
+    B, n = obs.belief.shape
     b = obs.belief.astype(np.float64)
-    d = np.minimum(obs.dist, n) / n                                 # [B, n, n], inf -> 1
-    do = np.minimum(obs.dist_opt, n) / n
-    out = np.empty(b.shape + (EXTRA_TEAM,), np.float32)
-    out[..., 0] = np.einsum('bvu,bu->bv', d, b)
-    out[..., 1] = np.einsum('bvu,bu->bv', do, b)
-    out[..., 2] = np.where(b[:, None, :] > 0, do, 1.0).min(axis=2)
+    out = np.empty((B, n, EXTRA_TEAM), np.float32)
+    for k in range(B):
+        supp = np.flatnonzero(b[k] > 0)
+        if len(supp) == 0:
+            out[k] = 1.0
+            continue
+        # only the belief-support columns matter (small early in an episode; n can be 2000)
+        d = np.minimum(obs.dist[k][:, supp], float(n))             # inf -> n
+        do = np.minimum(obs.dist_opt[k][:, supp], float(n))
+        out[k, :, 0] = d @ b[k, supp] / n
+        out[k, :, 1] = do @ b[k, supp] / n
+        out[k, :, 2] = do.min(axis=1) / n
     return out
 
 
@@ -107,3 +113,64 @@ class LearnedPolicy:
 
 
 __all__ = ['LearnedPolicy', 'obs_tensors', 'actor_args', 'blind_observation', 'PASSABLE', 'BLOCKED']
+
+
+# --------------------------------------------------------------------------- latency benchmark
+def grid_map(n_nodes: int, num_robots: int = 3, vulnerable_every: int = 25, name: str = 'bench_grid'):
+    """A synthetic ~square grid TopoMap with ``n_nodes`` nodes (benchmark helper, not a shipped map)."""
+    from topo_map.loader import map_from_dict
+    w = max(2, int(round(n_nodes ** 0.5)))
+    ids = list(range(1, n_nodes + 1))
+    nodes = [{'id': i, 'x': float(((i - 1) % w) * 2.0), 'y': float(((i - 1) // w) * 2.0)} for i in ids]
+    edges = []
+    for i in ids:
+        r, c = divmod(i - 1, w)
+        if c + 1 < w and i + 1 <= n_nodes:
+            edges.append([i, i + 1])
+        if i + w <= n_nodes:
+            edges.append([i, i + w])
+    vul = [{'edge': e, 'p': 0.5} for k, e in enumerate(edges) if k % vulnerable_every == 0]
+    d = {'format': 'stage_topo_map', 'version': 1, 'name': name, 'frame_id': 'map', 'arrival_radius': 0.3,
+         'nodes': nodes, 'edges': edges, 'vulnerable_edges': vul,
+         'scenario': {'robots': [{'name': f'robot{k + 1}', 'start': 1 + k} for k in range(num_robots)],
+                      'target_prior': {n_nodes: 0.5, n_nodes - 1: 0.5},
+                      'target_motion': {'model': 'random_walk'}, 'horizon': 4 * w}}
+    return map_from_dict(d, name)
+
+
+def inference_latency(n_nodes: int, reps: int = 20, num_robots: int = 3, hidden: int = 32, heads: int = 2,
+                      seed: int = 0) -> dict:
+    """Median / p90 wall time (ms) of ``LearnedPolicy.act`` (B = 1, untrained weights, obs prebuilt)
+    and of building the observation, on :func:`grid_map`."""
+    import time
+    from .env import EnvConfig, SearchEnv
+    from .train import build_models
+    from .train_config import TrainConfig
+    topo = grid_map(n_nodes, num_robots)
+    env = SearchEnv(topo, EnvConfig(batch_size=1, seed=seed))
+    obs = env.reset()
+    torch.manual_seed(seed)
+    actor, _ = build_models(TrainConfig(hidden=hidden, heads=heads), env.static)
+    pol = LearnedPolicy(actor, env.static)
+    rng = np.random.default_rng(seed)
+    pol.act(obs, rng)
+    ts, tb = [], []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        pol.act(obs, rng)
+        ts.append((time.perf_counter() - t0) * 1e3)
+        t0 = time.perf_counter()
+        env.knowledge.observation()
+        tb.append((time.perf_counter() - t0) * 1e3)
+    ts.sort()
+    tb.sort()
+    return {'n': n_nodes, 'robots': num_robots, 'act_median_ms': ts[len(ts) // 2],
+            'act_p90_ms': ts[int(0.9 * (len(ts) - 1))], 'obs_median_ms': tb[len(tb) // 2],
+            'threads': torch.get_num_threads()}
+
+
+if __name__ == '__main__':
+    import sys
+    torch.set_num_threads(int(sys.argv[1]) if len(sys.argv) > 1 else 1)
+    for n in (17, 70, 500, 2000):
+        print(inference_latency(n))

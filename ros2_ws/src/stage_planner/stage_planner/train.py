@@ -104,6 +104,21 @@ def greedy_eval(topo, policy, episodes: int, seed: int, batch: int = 2000) -> Gr
     return GreedyEval(float(t.mean()), float(ci), len(t), float(np.concatenate(caps).mean()))
 
 
+# --------------------------------------------------------------------------- actor loss
+def actor_loss(logp: torch.Tensor, actions: torch.Tensor, mask: torch.Tensor, adv: torch.Tensor,
+               beta: float, estimator: str = 'eq13') -> torch.Tensor:
+    """Negative entropy-regularised policy-gradient surrogate (minimise it).
+
+    ``logp [S, N, A]`` masked log-probs, ``actions [S, N]``, ``adv [S, N]`` (no grad).
+    ``'eq13'``: ``-mean[(A - beta log pi(a)).detach() * log pi(a)]`` — Eq. 13 with the sampled action;
+    ``'analytic'``: ``-mean[A log pi(a) + beta H(pi)]`` — same expected gradient, lower variance.
+    """
+    logp_a = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    if estimator == 'eq13':
+        return -((adv - beta * logp_a).detach() * logp_a).mean()
+    return -(adv.detach() * logp_a + beta * masked_entropy(logp, mask)).mean()
+
+
 # --------------------------------------------------------------------------- trainer
 class Trainer:
     """Holds models, optimisers and the env; :meth:`update` runs one rollout + learning step."""
@@ -229,13 +244,7 @@ class Trainer:
                 adv = q_a
                 if cfg.normalize_adv:
                     adv = adv / (adv[m].std() + 1e-6)
-        mf = m.float()
-        if cfg.entropy_estimator == 'eq13':
-            coef = (adv - beta * logp_a).detach()
-            a_loss = -(coef * logp_a * mf).sum() / mf.sum()
-        else:
-            ent = masked_entropy(logp, f['action_mask'])
-            a_loss = -((adv * logp_a + beta * ent) * mf).sum() / mf.sum()
+        a_loss = actor_loss(logp, f['actions'], f['action_mask'], adv, beta, cfg.entropy_estimator)
         self.opt_a.zero_grad()
         a_loss.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
