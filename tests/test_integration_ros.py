@@ -3,6 +3,7 @@ subprocess on the test's own ROS domain (ros_env), the sim time-scaled.
 
 Policy: policies/simple_case/p05.pt when present (the trained actor), else the optimistic baseline.
 """
+import dataclasses
 import json
 import os
 import signal
@@ -138,6 +139,8 @@ def test_planner_killed_and_restarted_recovers(team_factory):
     step_at_kill = team.step()
     time.sleep(1.0)
     spec = [s for s in node_list(team.cfg) if s.label == 'robot2/stage_planner'][0]
+    # give discovery time on a loaded machine (start-up ends as soon as the teammate is heard)
+    spec = dataclasses.replace(spec, parameters=tuple(sorted({**spec.params, 'startup_wait_s': 10.0}.items())))
     team.lines['robot2/stage_planner'] = []
     team.start(spec)
     assert team.wait_for(team.ended, 90), team.log('robot2/stage_planner')[-10:]

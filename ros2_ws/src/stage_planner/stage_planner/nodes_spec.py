@@ -10,7 +10,7 @@ from typing import Any, Dict, List, Tuple
 
 PLANNER_NAV_TIMEOUT_S = 20.0     # at time_scale 1; divided by time_scale (>= MIN_TIMEOUT_S)
 PLANNER_TEAMMATE_TIMEOUT_S = 30.0
-MIN_TIMEOUT_S = 1.5
+MIN_TIMEOUT_S = 3.0              # a loaded 2-core machine can stall a process for a second or two
 MIN_TEAMMATE_TIMEOUT_S = 10.0   # a restarted planner needs a few seconds to come back
 
 
