@@ -181,7 +181,7 @@ def evaluate_fixed(topo, policy, episodes: int, seed: int, batch: int) -> Dict[s
 
 def raw_path(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optional[int]) -> str:
     base = f'{os.path.splitext(os.path.basename(map_name))[0]}_n{N}_{method}'
-    return os.path.join(cfg.out, 'raw', base + (f'_s{seed}' if seed is not None else '') + '.json')
+    return os.path.join(cfg.out, 'benchmarks_raw', base + (f'_s{seed}' if seed is not None else '') + '.json')
 
 
 def policy_path(cfg: BenchConfig, map_name: str, N: int, method: str, seed: int) -> str:
@@ -290,7 +290,7 @@ def machine() -> dict:
 
 
 def load_raw(cfg: BenchConfig) -> List[dict]:
-    d = os.path.join(cfg.out, 'raw')
+    d = os.path.join(cfg.out, 'benchmarks_raw')
     rows = []
     if os.path.isdir(d):
         for fn in sorted(os.listdir(d)):
@@ -449,7 +449,7 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float) -> None:
           f'{wall_s / 60:.1f} min, {cfg.jobs} job(s)); machine: {mc["nproc"]} cores, {mc["cpu_model"]}, '
           f'Python {mc["python"]} (shared with other work while it ran)',
           f'- per-configuration numbers (seed means, updates run, solve times): `benchmarks.csv`; '
-          f'figure: `benchmarks.png`; raw capture times: `raw/`', '']
+          f'figure: `benchmarks.png`; raw capture times: `benchmarks_raw/`', '']
     with open(os.path.join(cfg.out, 'benchmarks.md'), 'w') as f:
         f.write('\n'.join(L))
 

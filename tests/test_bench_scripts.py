@@ -34,11 +34,11 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
     assert 'REDUCED CONFIGURATION' in md and 'nproc' not in md and 'cores' in md and '--smoke' in md
     for label in ('STAGE', 'optimistic SP', 'conservative SP', 'MILP'):
         assert label in md
-    raw = sorted(os.listdir(out / 'raw'))
+    raw = sorted(os.listdir(out / 'benchmarks_raw'))
     assert len(raw) == 5
-    milp = json.loads((out / 'raw' / 'simple_case_n2_milp.json').read_text())
+    milp = json.loads((out / 'benchmarks_raw' / 'simple_case_n2_milp.json').read_text())
     assert milp['episodes'] == 10 and milp['milp']['solves'] > 0
-    opt = json.loads((out / 'raw' / 'simple_case_n2_optimistic.json').read_text())
+    opt = json.loads((out / 'benchmarks_raw' / 'simple_case_n2_optimistic.json').read_text())
     assert opt['episodes'] == 50 and all(0 <= c <= 20 for c in opt['capture_times'])
     # the same episode list: the MILP's episodes are a prefix of the planners' list, so a
     # deterministic planner re-evaluated on the prefix gives the prefix of its capture times
@@ -69,3 +69,38 @@ def test_run_benchmarks_bad_flags_one_line(args, needle, tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in r.stderr
     assert not os.listdir(tmp_path)          # changed no state
+
+
+@pytest.mark.parametrize('args,needle', [
+    (['--reps', '10'], '--reps'),
+    (['--batch', '0'], '--batch'),
+    (['--sizes', '2'], '--sizes'),
+    (['--out', '/nonexistent/dir'], '--out'),
+    (['--threads', 'x'], 'invalid int'),
+])
+def test_bench_speed_bad_flags_one_line(args, needle):
+    r = _run('bench_speed.py', *args, timeout=60)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in r.stderr
+
+
+def test_synthetic_maps_are_valid_connected_and_deterministic():
+    speed = _load('bench_speed')
+    for n in (17, 70, 500):
+        a, b = speed.synthetic_map(n), speed.synthetic_map(n)
+        assert a.num_nodes == n and a.content_hash() == b.content_hash()   # deterministic
+        assert 2 <= len(a.vulnerable) and len(a.scenario.robots) == 5       # loader checked connectivity
+
+
+@pytest.mark.slow
+def test_bench_speed_quick_run_writes_md_and_json(tmp_path):
+    r = _run('bench_speed.py', '--quick', '--out', str(tmp_path), timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads((tmp_path / 'speed.json').read_text())
+    assert {t['map'] for t in res['throughput']} == {'simple_case', 'office'}
+    assert all(t['steps_per_s'] > 0 for t in res['throughput'])
+    assert [x['n'] for x in res['latency']] == [17, 70]
+    assert res['sim']['measured'] is True and res['sim']['real_time_factor'] > 1
+    md = (tmp_path / 'speed.md').read_text()
+    assert 'cores' in md and 'RTF' in md and '--quick' in md

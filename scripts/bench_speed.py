@@ -1,0 +1,377 @@
+#!/usr/bin/env python3
+"""Speed and scale benchmark (a script, not a timed test): writes ``<out>/speed.md`` + ``speed.json``.
+
+(a) training throughput: environment steps/s (one step = one episode advanced one move) of
+    ``SearchEnv`` alone with uniformly random valid actions, and of env + observation + actor forward
+    (``LearnedPolicy.act``, untrained STAGE actor of the default TrainConfig), on simple_case and
+    office, B = ``--batch`` (256); time-to-quality on simple_case from the training curves in the model
+    cards found under ``--cards`` (first wall time at which the greedy mean capture time is within 5% of
+    the card's best / the exact optimum).
+(b) actor inference latency, B = 1, torch threads 1 and 2, on synthetic planar graphs of 17, 70, 500
+    and 2,000 nodes (:func:`synthetic_map`): observation building (``TeamKnowledge.observation``, the
+    planner node's path), actor forward (``LearnedPolicy.act`` on a prebuilt observation) and both
+    together; median and p99 over ``--reps`` (>= 50) calls. Target: median <= 50 ms at 2,000 nodes.
+(c) sim_bridge real-time factor with 5 robots: the pure ``sim_bridge.sim_core.SimCore`` driven
+    in-process by the optimistic planner through ``TeamKnowledge`` (goals -> ``advance(dt)`` at the
+    sim node's odometry rate -> ``RobotState`` -> team step), i.e. simulated seconds per wall second of
+    the core + planner compute, WITHOUT DDS (the ROS sim_node's own RTF is not measured here).
+
+    nice -n 10 python scripts/bench_speed.py [--out results] [--reps 50] [--batch 256] [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import platform
+import shlex
+import sys
+import time
+from typing import Dict, List
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class UsageError(Exception):
+    pass
+
+
+# --------------------------------------------------------------------------- helpers
+def machine() -> dict:
+    cpu = ''
+    try:
+        with open('/proc/cpuinfo') as f:
+            cpu = next((ln.split(':', 1)[1].strip() for ln in f if ln.startswith('model name')), '')
+    except OSError:
+        pass
+    try:
+        load = os.getloadavg()
+    except OSError:
+        load = (float('nan'),) * 3
+    import torch
+    return {'nproc': os.cpu_count(), 'cpu_model': cpu or platform.processor(), 'python': platform.python_version(),
+            'torch': torch.__version__, 'loadavg_at_start': [round(x, 2) for x in load]}
+
+
+def pct(ms: List[float]) -> Dict[str, float]:
+    a = np.asarray(ms)
+    return {'median_ms': float(np.median(a)), 'p99_ms': float(np.percentile(a, 99)), 'calls': int(len(a))}
+
+
+def synthetic_map(n_nodes: int, num_robots: int = 5, seed: int = 0, name: str = ''):
+    """A deterministic random planar graph with ``n_nodes`` nodes (grid-like, 2 m spacing).
+
+    A w x h grid (w = ceil(sqrt(n))) truncated to n nodes; a random spanning tree of the grid edges is
+    always kept, each other grid edge is kept with probability 0.5 (so degrees vary, max 4); about
+    ``max(2, n // 100)`` of the non-tree edges are vulnerable (p = 0.5), so the map stays connected
+    when all are blocked (the loader's rule). Robots start at node 1; the target prior is uniform over
+    5 nodes far from the start; closed-neighbourhood random-walk target; horizon 30.
+    """
+    from topo_map.loader import map_from_dict
+    rng = np.random.default_rng(seed + n_nodes)
+    w = int(np.ceil(np.sqrt(n_nodes)))
+    cand = []
+    for i in range(n_nodes):
+        r, c = divmod(i, w)
+        if c + 1 < w and i + 1 < n_nodes:
+            cand.append((i, i + 1))
+        if i + w < n_nodes:
+            cand.append((i, i + w))
+    order = rng.permutation(len(cand))
+    parent = list(range(n_nodes))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+    tree, rest = [], []
+    for k in order:            # random Kruskal: a uniform-ish random spanning tree of the grid
+        a, b = cand[k]
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[ra] = rb
+            tree.append(cand[k])
+        else:
+            rest.append(cand[k])
+    extra = [e for e in rest if rng.random() < 0.5]
+    nv = min(len(extra), max(2, n_nodes // 100))
+    vul = extra[:nv]
+    edges = sorted(tree + extra)
+    far = np.argsort([-(i % w) - (i // w) for i in range(n_nodes)])[:5]
+    d = {'format': 'stage_topo_map', 'version': 1, 'name': name or f'synthetic_{n_nodes}', 'frame_id': 'map',
+         'nodes': [{'id': i + 1, 'x': 2.0 * (i % w), 'y': 2.0 * (i // w)} for i in range(n_nodes)],
+         'edges': [[a + 1, b + 1] for a, b in edges],
+         'vulnerable_edges': [{'edge': [a + 1, b + 1], 'p': 0.5} for a, b in vul],
+         'scenario': {'robots': [{'name': f'robot{k + 1}', 'start': 1} for k in range(num_robots)],
+                      'target_prior': {int(v) + 1: 0.2 for v in far},
+                      'target_motion': {'model': 'random_walk'}, 'horizon': 30}}
+    return map_from_dict(d, d['name'])
+
+
+def untrained_policy(static, seed: int = 0):
+    import torch
+    from stage_planner.learned_policy import LearnedPolicy
+    from stage_planner.train import build_models
+    from stage_planner.train_config import TrainConfig
+    torch.manual_seed(seed)
+    actor, _ = build_models(TrainConfig(), static)
+    return LearnedPolicy(actor.eval(), static)
+
+
+# --------------------------------------------------------------------------- (a) throughput
+def throughput(map_name: str, batch: int, steps: int, with_actor: bool) -> dict:
+    import torch
+    from topo_map.loader import load_map
+    from stage_planner.env import EnvConfig, SearchEnv
+    from stage_planner.policy import RandomPolicy
+    topo = load_map(map_name)
+    env = SearchEnv(topo, EnvConfig(batch_size=batch, seed=0))
+    pol = untrained_policy(env.static) if with_actor else RandomPolicy()
+    rng = np.random.default_rng(0)
+    obs = env.reset()
+    done_steps, t_env, t_pol = 0, 0.0, 0.0
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        if env.done.all():
+            ts = time.perf_counter()
+            obs = env.reset()
+            t_env += time.perf_counter() - ts
+        live = int((~env.done).sum())
+        ts = time.perf_counter()
+        with torch.no_grad():
+            a = pol.act(obs, rng, greedy=False)
+        t_pol += time.perf_counter() - ts
+        ts = time.perf_counter()
+        obs, _, _, _ = env.step(a)
+        t_env += time.perf_counter() - ts
+        done_steps += live
+    wall = time.perf_counter() - t0
+    return {'map': map_name, 'n': topo.num_nodes, 'robots': len(topo.scenario.robots), 'batch': batch,
+            'with_actor': with_actor, 'env_steps': done_steps, 'wall_s': wall,
+            'steps_per_s': done_steps / wall, 'env_s': t_env, 'policy_s': t_pol,
+            'torch_threads': torch.get_num_threads()}
+
+
+def time_to_quality(cards_glob: str) -> List[dict]:
+    """From model cards of simple_case policies: first wall time within 5% of the best/optimum."""
+    out = []
+    for p in sorted(glob.glob(cards_glob, recursive=True)):
+        try:
+            with open(p) as f:
+                card = json.load(f)
+        except (OSError, ValueError):
+            continue
+        if not isinstance(card, dict) or card.get('format') != 'stage_policy':
+            continue
+        if (card.get('map') or {}).get('name') != 'simple_case' or not card.get('curve'):
+            continue
+        curve = card['curve']
+        opt = (card.get('eval') or {}).get('exact_optimum')
+        best = min(r['mean_capture_time'] for r in curve)
+        ref = opt if opt else best
+        hit = next((r for r in curve if r['mean_capture_time'] <= 1.05 * ref), None)
+        out.append({'card': os.path.relpath(p, REPO), 'reference': 'exact optimum' if opt else 'best on curve',
+                    'reference_value': ref, 'best_on_curve': best,
+                    'wall_s_to_within_5pct': hit['wall_s'] if hit else None,
+                    'episodes_to_within_5pct': hit['episodes'] if hit else None,
+                    'total_wall_s': card.get('wall_time_s'),
+                    'threads': ((card.get('train_config') or {}).get('threads'))})
+    return out
+
+
+# --------------------------------------------------------------------------- (b) latency
+def latency(n_nodes: int, threads: int, reps: int, robots: int = 5) -> dict:
+    import torch
+    from stage_planner.env import TeamKnowledge
+    from stage_planner.observation import MapStatic
+    torch.set_num_threads(threads)
+    topo = synthetic_map(n_nodes, robots)
+    static = MapStatic.from_topo(topo)
+    tk = TeamKnowledge(static, static.robot_starts)
+    pol = untrained_policy(static)
+    rng = np.random.default_rng(0)
+    obs = tk.observation()
+    for _ in range(3):                      # warm-up (allocator, lazy init)
+        pol.act(obs, rng)
+    t_obs, t_act, t_both = [], [], []
+    with torch.no_grad():
+        for _ in range(reps):
+            ts = time.perf_counter()
+            obs = tk.observation()
+            t_obs.append((time.perf_counter() - ts) * 1e3)
+            ts = time.perf_counter()
+            pol.act(obs, rng)
+            t_act.append((time.perf_counter() - ts) * 1e3)
+            ts = time.perf_counter()
+            pol.act(tk.observation(), rng)
+            t_both.append((time.perf_counter() - ts) * 1e3)
+    return {'n': n_nodes, 'edges': static.E, 'vulnerable': int(static.vulnerable.sum()), 'robots': robots,
+            'threads': threads, 'observation': pct(t_obs), 'actor': pct(t_act), 'total': pct(t_both)}
+
+
+# --------------------------------------------------------------------------- (c) sim RTF
+def sim_rtf(robots: int = 5, episodes: int = 3, map_name: str = 'office', odom_rate_hz: float = 20.0) -> dict:
+    """Simulated seconds per wall second of SimCore + planner, in-process (no DDS)."""
+    try:
+        from sim_bridge.sim_core import SimConfig, SimCore, SimScenario  # noqa: F401
+    except Exception as e:  # the sim bridge has not landed (or is broken): report, do not fail
+        return {'measured': False, 'reason': f'sim_bridge.sim_core not importable: {type(e).__name__}: {e}'}
+    from stage_msgs_py.codec import RobotState
+    from topo_map.loader import ScenarioOverrides, load_map
+    from stage_planner.baselines import OptimisticPlanner
+    from stage_planner.env import TeamKnowledge
+    from stage_planner.observation import MapStatic
+    topo = load_map(map_name, ScenarioOverrides(num_robots=robots))
+    static = MapStatic.from_topo(topo)
+    pl = OptimisticPlanner()
+    dt = 1.0 / odom_rate_hz
+    sim_s, wall_s, steps, ticks, results = 0.0, 0.0, 0, 0, []
+    for ep in range(episodes):
+        scen = SimScenario(seed=ep)
+        cfg = SimConfig(map=map_name, num_robots=robots, seed=ep)
+        t0 = time.perf_counter()
+        core = SimCore(topo, scen, cfg, now=0.0)
+        names = list(topo.robot_names)
+        known = core.env.knowledge.status[0]
+        tk = TeamKnowledge(static, static.robot_starts,
+                           [(int(e), bool(known[e] == 1)) for e in np.flatnonzero(static.vulnerable & (known != 0))])
+        sim_t = 0.0
+        while core.state == 'running' and steps < 10_000:
+            a = pl.act(tk.observation(), None)[0]
+            goal_nodes = static.action_nodes(tk.positions[None])[0][np.arange(robots), a]
+            for name, g in zip(names, goal_nodes):
+                x, y = core.pos[g]
+                core.set_goal(name, float(x), float(y))
+            moving = set(names)
+            while moving and sim_t < 1e5:
+                arrived = core.advance(dt * cfg.time_scale)
+                sim_t += dt * cfg.time_scale
+                ticks += 1
+                for name in names:              # probes/odometry are what the node publishes each tick
+                    core.odom(name)
+                moving -= set(arrived)
+                moving -= {n for n, g in zip(names, goal_nodes) if core.robots[n].node == g and core.robots[n].at_node}
+            step = tk.t + 1
+            for name, g in zip(names, goal_nodes):
+                core.on_robot_state(RobotState(robot=name, node=int(topo.node_ids[g]), goal=int(topo.node_ids[g]),
+                                               step=step, mode='arrived', alive=True, stamp=sim_t), now=sim_t)
+            reveals = []
+            for e in np.flatnonzero(core.env.knowledge.status[0] != tk.status):
+                reveals.append((int(e), bool(core.env.knowledge.status[0][e] == 1)))
+            tk.apply_step(goal_nodes, reveals)
+            steps += 1
+        wall_s += time.perf_counter() - t0
+        sim_s += sim_t
+        results.append({'episode_seed': ep, 'state': core.state, 'capture_time': core.capture_time,
+                        'sim_s': sim_t})
+    return {'measured': True, 'what': 'SimCore + optimistic planner in-process, no DDS', 'map': map_name,
+            'robots': robots, 'odom_rate_hz': odom_rate_hz, 'speed_m_per_s': SimConfig().speed,
+            'episodes': results, 'team_steps': steps, 'ticks': ticks, 'sim_s': sim_s, 'wall_s': wall_s,
+            'real_time_factor': sim_s / wall_s if wall_s > 0 else float('inf')}
+
+
+# --------------------------------------------------------------------------- report
+def write_md(res: dict, path: str) -> None:
+    L = ['# Speed and scale', '', f'- command: `{res["command"]}`',
+         f'- machine: {res["machine"]["nproc"]} cores, {res["machine"]["cpu_model"]}, Python '
+         f'{res["machine"]["python"]}, torch {res["machine"]["torch"]}; load average at start '
+         f'{res["machine"]["loadavg_at_start"]} (the machine was shared with other work: absolute numbers '
+         f'are pessimistic)', '', '## (a) Training throughput (env steps/s = episodes x moves per second)', '',
+         '| map | n | N | B | what | env steps/s | env s | policy s |', '|---|---|---|---|---|---|---|---|']
+    for r in res['throughput']:
+        L.append(f'| {r["map"]} | {r["n"]} | {r["robots"]} | {r["batch"]} | '
+                 f'{"env + obs + actor forward" if r["with_actor"] else "env alone, random actions"} | '
+                 f'{r["steps_per_s"]:.0f} | {r["env_s"]:.2f} | {r["policy_s"]:.2f} |')
+    L += ['', 'Time to quality on simple_case (from model cards; within 5% of the reference):', '']
+    if res['time_to_quality']:
+        for r in res['time_to_quality']:
+            L.append(f'- `{r["card"]}`: reference {r["reference"]} {r["reference_value"]:.3f}; reached after '
+                     f'{r["wall_s_to_within_5pct"]} s / {r["episodes_to_within_5pct"]} episodes '
+                     f'(total training {r["total_wall_s"]} s, threads {r["threads"]})')
+    else:
+        L.append('- not available: no simple_case model card with a training curve was found '
+                 f'(searched `{res["cards_glob"]}`).')
+    L += ['', f'## (b) Actor inference latency, B = 1, {res["latency"][0]["robots"] if res["latency"] else "?"} '
+          'robots, untrained default actor (ms)', '',
+          '| nodes | edges | threads | observation median / p99 | actor median / p99 | total median / p99 |',
+          '|---|---|---|---|---|---|']
+    for r in res['latency']:
+        L.append(f'| {r["n"]} | {r["edges"]} | {r["threads"]} | {r["observation"]["median_ms"]:.2f} / '
+                 f'{r["observation"]["p99_ms"]:.2f} | {r["actor"]["median_ms"]:.2f} / {r["actor"]["p99_ms"]:.2f} | '
+                 f'{r["total"]["median_ms"]:.2f} / {r["total"]["p99_ms"]:.2f} |')
+    big = [r for r in res['latency'] if r['n'] == 2000]
+    if big:
+        ok = all(r['total']['median_ms'] <= 50 for r in big)
+        L += ['', f'Target (median <= 50 ms at 2,000 nodes, observation + actor): '
+              f'**{"met" if ok else "NOT met"}** ('
+              + ', '.join(f'{r["threads"]} thread(s): {r["total"]["median_ms"]:.1f} ms' for r in big) + ').']
+    L += ['', '## (c) sim_bridge real-time factor, 5 robots', '']
+    s = res['sim']
+    if s.get('measured'):
+        L.append(f'- {s["what"]}, {s["map"]}, odometry tick {1 / s["odom_rate_hz"]:.3f} s, speed '
+                 f'{s["speed_m_per_s"]} m/s: {s["sim_s"]:.0f} simulated s in {s["wall_s"]:.2f} wall s over '
+                 f'{len(s["episodes"])} episodes ({s["team_steps"]} team steps, {s["ticks"]} ticks): '
+                 f'**RTF {s["real_time_factor"]:.0f}x**. The ROS sim_node (DDS, timers) is NOT measured here.')
+    else:
+        L.append(f'- not measured: {s.get("reason")}')
+    with open(path, 'w') as f:
+        f.write('\n'.join(L) + '\n')
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='bench_speed.py', description='Speed and scale benchmark.')
+    ap.add_argument('--out', default=os.path.join(REPO, 'results'))
+    ap.add_argument('--reps', type=int, default=50)
+    ap.add_argument('--batch', type=int, default=256)
+    ap.add_argument('--steps', type=int, default=60, help='env steps per throughput measurement')
+    ap.add_argument('--sizes', type=int, nargs='+', default=[17, 70, 500, 2000])
+    ap.add_argument('--threads', type=int, nargs='+', default=[1, 2])
+    ap.add_argument('--cards', default=os.path.join(REPO, 'policies', '**', '*.json'), help='glob for model cards')
+    ap.add_argument('--quick', action='store_true', help='tiny run (tests): B=16, 5 steps, sizes 17 70, 5 reps')
+    ap.error = lambda msg: (_ for _ in ()).throw(UsageError(msg))
+    try:
+        a = ap.parse_args(argv)
+        if a.quick:
+            a.batch, a.steps, a.sizes, a.reps, a.threads = 16, 5, [17, 70], 5, [1]
+        elif a.reps < 50:
+            raise UsageError(f'--reps must be >= 50 for a p99, got {a.reps}')
+        if a.batch < 1 or a.steps < 1 or a.reps < 1 or any(n < 4 for n in a.sizes) or any(t < 1 for t in a.threads):
+            raise UsageError('--batch, --steps, --reps, --threads must be >= 1 and --sizes >= 4')
+        if not os.path.isdir(a.out):
+            raise UsageError(f'--out: directory {a.out} does not exist')
+    except UsageError as e:
+        print(f'bench_speed.py: error: {e}', file=sys.stderr)
+        return 2
+    import torch
+    command = 'python scripts/bench_speed.py ' + ' '.join(shlex.quote(x) for x in (sys.argv[1:] if argv is None else argv))
+    res = {'command': command, 'machine': machine(), 'cards_glob': os.path.relpath(a.cards, REPO)}
+    torch.set_num_threads(1)
+    res['throughput'] = []
+    for m in ('simple_case', 'office'):
+        for wa in (False, True):
+            r = throughput(m, a.batch, a.steps, wa)
+            print(f'throughput {m} actor={wa}: {r["steps_per_s"]:.0f} steps/s', file=sys.stderr, flush=True)
+            res['throughput'].append(r)
+    res['time_to_quality'] = time_to_quality(a.cards)
+    res['latency'] = []
+    for n in a.sizes:
+        for th in a.threads:
+            r = latency(n, th, a.reps)
+            print(f'latency n={n} threads={th}: total median {r["total"]["median_ms"]:.1f} ms', file=sys.stderr, flush=True)
+            res['latency'].append(r)
+    torch.set_num_threads(1)
+    res['sim'] = sim_rtf(episodes=1 if a.quick else 3)
+    print(f'sim: {res["sim"].get("real_time_factor", res["sim"].get("reason"))}', file=sys.stderr)
+    with open(os.path.join(a.out, 'speed.json'), 'w') as f:
+        json.dump(res, f, indent=1, default=float)
+    write_md(res, os.path.join(a.out, 'speed.md'))
+    print(f'bench_speed: wrote {os.path.join(a.out, "speed.md")} (+ speed.json)', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
