@@ -54,7 +54,13 @@ if [ "$(cat "$STAMP_FILE" 2>/dev/null)" != "$STAMP_WANT" ]; then
     [ -f "$d/setup.py" ] && pkgs+=(-e "$d")
   done
   if [ ${#pkgs[@]} -gt 0 ]; then
-    "$VENV/bin/python" -m pip install -q --no-deps --no-build-isolation --config-settings editable_mode=compat "${pkgs[@]}"
+    # compat mode: the source dirs go on sys.path, so new modules need no reinstall.
+    # setuptools warns at length that the mode is transitional: keep that in a log, show it on failure.
+    if ! "$VENV/bin/python" -m pip install -q --no-deps --no-build-isolation \
+        --config-settings editable_mode=compat "${pkgs[@]}" > "$VENV/.workspace-install.log" 2>&1; then
+      cat "$VENV/.workspace-install.log" >&2
+      exit 1
+    fi
   fi
   echo "$STAMP_WANT" > "$STAMP_FILE"
 else
