@@ -338,3 +338,14 @@ def test_checkpoint_policy_through_the_runtime(topo, tmp_path):
         lb = Loopback(topo, pol, sc, planner_cfg=CFG)
         lb.run(900.0)
         assert lb.sim.node_sequence() == pure_rollout(topo, pol, sc, sc.seed)
+
+
+def test_shutdown_message_says_gone(topo, policy):
+    c = _ready(topo, policy)
+    (p,) = c.shutdown_messages(5.0)
+    assert isinstance(p.msg, RobotState) and p.msg.alive is False and p.msg.robot == 'robot1'
+    # a teammate receiving it stops waiting for robot1
+    c2 = core_for(topo, policy, robot='robot2')
+    c2.tick(0.0)
+    out = c2.on_text('robot_state', to_json(p.msg), 0.1)
+    assert not c2.team['robot1'].alive and goals(out)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
 import time
 from typing import List, Optional
@@ -204,12 +205,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     node = None
     code = 0
     executor = None
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))   # leave the loop, context still valid
     try:
         node = PlannerNode()
         node.start()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        while rclpy.ok() and not stop:
+            executor.spin_once(timeout_sec=0.1)
     except ConfigError as e:
         code = _fail(str(e))
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -218,6 +222,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         if node is not None:
             if hasattr(node, 'core'):
                 node.shutdown()
+                if executor is not None and rclpy.ok():
+                    for _ in range(3):        # let the last messages go out
+                        executor.spin_once(timeout_sec=0.05)
             if executor is not None:
                 executor.shutdown()
             node.destroy_node()
