@@ -349,3 +349,19 @@ def test_shutdown_message_says_gone(topo, policy):
     c2.tick(0.0)
     out = c2.on_text('robot_state', to_json(p.msg), 0.1)
     assert not c2.team['robot1'].alive and goals(out)
+
+
+def test_async_stay_lasts_async_stay_s(topo):
+    class Stay:
+        name = 'stay'
+
+        def act(self, obs, rng, greedy=True):
+            return np.zeros(obs.action_mask.shape[:2], np.int64)
+    c = core_for(topo, Stay(), timing='async', async_stay_s=1.0)
+    out = c.tick(0.0)
+    assert goals(out) and goals(out)[0].node_id == 1 and c.step == 0     # a stay goal at the own node
+    assert not goals(c.on_odom(0.0, 2.0, 0.0, 0.5)) and c.step == 0      # odometry does not end a stay
+    c.tick(0.9)
+    assert c.step == 0
+    out = c.tick(1.05)
+    assert c.step == 1 and goals(out)                                    # next decision, one step later

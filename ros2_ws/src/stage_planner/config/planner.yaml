@@ -11,5 +11,6 @@
     nav_timeout_s: 20.0
     probe_timeout_s: 2.0
     startup_wait_s: 3.0
+    async_stay_s: 1.0          # async only: duration of a stay
     decision_period_s: 0.05
     state_period_s: 1.0

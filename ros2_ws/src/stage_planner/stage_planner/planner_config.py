@@ -38,6 +38,7 @@ class PlannerConfig:
     progress_epsilon: float = 0.05     # metres of approach toward the goal that count as progress
     probe_timeout_s: float = 2.0       # max wait for the edge probe (and teammates' reveals) at a node
     startup_wait_s: float = 3.0        # max wait at start-up for teammates' states and reveals (ends early once all are heard)
+    async_stay_s: float = 1.0          # async timing only: how long a 'stay' action lasts
     decision_period_s: float = 0.05    # period of the timer that checks timeouts and pending decisions
     state_period_s: float = 1.0        # RobotState heartbeat period (liveness for teammates)
     odom_max_factor: float = 3.0       # odometry farther than this x max edge length from every node is ignored
@@ -87,7 +88,7 @@ def validate(cfg: PlannerConfig) -> PlannerConfig:
     if cfg.goal_backend not in GOAL_BACKENDS:
         raise ConfigError(f'parameter goal_backend: must be one of {", ".join(GOAL_BACKENDS)}, '
                           f'got {cfg.goal_backend!r}')
-    for name in ('teammate_timeout_s', 'nav_timeout_s', 'probe_timeout_s', 'decision_period_s',
+    for name in ('teammate_timeout_s', 'nav_timeout_s', 'probe_timeout_s', 'decision_period_s', 'async_stay_s',
                  'state_period_s', 'odom_max_factor', 'warn_throttle_s', 'progress_epsilon'):
         v = getattr(cfg, name)
         if not math.isfinite(v) or v <= 0:

@@ -206,6 +206,9 @@ class PlannerCore:
             out += self._try_finish_probe(now)
         elif self.phase == Phase.WAITING:
             out += self._try_decide(now)
+        elif self.phase == Phase.NAVIGATING and self.goal == self.node:
+            if now - self.phase_since >= self.cfg.async_stay_s:
+                out += self._arrive(now)
         elif self.phase == Phase.NAVIGATING:
             out += self._check_watchdog(now)
         if now - self.last_state_pub >= self.cfg.state_period_s:
@@ -381,7 +384,7 @@ class PlannerCore:
             self.rejected += 1
             return self._warn('bad_odom', f'ignored odometry: {why or "heading is not finite"}', now)
         self.pose = (x, y, yaw)
-        if self.phase != Phase.NAVIGATING:
+        if self.phase != Phase.NAVIGATING or self.goal == self.node:   # (an async stay ends in tick)
             return []
         gx, gy = self.pos_xy[self.goal]
         d = math.hypot(gx - x, gy - y)
@@ -450,8 +453,12 @@ class PlannerCore:
             if k is None or self.kn.status[k] != EdgeStatus.PASSABLE:
                 target = self.node
         self.goal = target
-        if target == self.node:     # stay: the goal is the current node (current heading); the move is instantaneous
-            return [SendGoal(self.goal_pose())] + self._publish_state(now) + self._arrive(now)
+        if target == self.node:     # stay: the goal is the current node (current heading)
+            if self.cfg.timing == 'lockstep':   # the move is instantaneous; teammates pace the steps
+                return [SendGoal(self.goal_pose())] + self._publish_state(now) + self._arrive(now)
+            # async: a stay lasts async_stay_s (else a staying robot would run through its steps at once)
+            self.phase, self.phase_since = Phase.NAVIGATING, now
+            return [SendGoal(self.goal_pose())] + self._publish_state(now)
         self.phase, self.phase_since = Phase.NAVIGATING, now
         d = math.inf
         if self.pose is not None:
