@@ -84,9 +84,16 @@ def bench_dds(a, topo) -> dict:
     from stage_planner.nodes_spec import BringupConfig
     lat, states = [], []
     root = a.out or tempfile.mkdtemp(prefix='bench_latency_')
+    policy = a.policy
+    if policy == 'actor:random':      # the planner nodes load checkpoints: save the random actor as one
+        from stage_planner.checkpoint import save_policy
+        from stage_planner.train_config import TrainConfig
+        os.makedirs(root, exist_ok=True)
+        policy = os.path.join(root, 'random_actor.pt')
+        save_policy(policy, make_policy('actor:random', topo).actor, topo, TrainConfig())
     for ep in range(a.episodes):
         out = os.path.join(root, f'ep{ep}')
-        cfg = BringupConfig(map=a.map, policy=a.policy, num_robots=a.num_robots or 0, seed=ep, timing=a.timing,
+        cfg = BringupConfig(map=a.map, policy=policy, num_robots=a.num_robots or 0, seed=ep, timing=a.timing,
                             time_scale=a.time_scale, out_dir=out, with_map_server=False)
         res = bringup.run(cfg, timeout=a.timeout, quiet=True, linger_s=0.3)
         states.append(res['state'])
@@ -115,10 +122,6 @@ def main(argv=None) -> int:
     ap.add_argument('--timeout', type=float, default=240.0, help='dds mode: wall seconds per mission')
     ap.add_argument('--out', default='', help='dds mode: output dir')
     a = ap.parse_args(argv)
-    if a.mode == 'dds' and a.policy == 'actor:random':
-        print('bench_decision_latency: error: --mode dds needs a policy the planner node loads '
-              '(baseline:<name> or a checkpoint), not actor:random', file=sys.stderr)
-        return 2
     if a.num_robots < 1 or a.decisions < 1:
         print('bench_decision_latency: error: --num-robots and --decisions must be >= 1', file=sys.stderr)
         return 2

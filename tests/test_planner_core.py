@@ -365,3 +365,10 @@ def test_async_stay_lasts_async_stay_s(topo):
     assert c.step == 0
     out = c.tick(1.05)
     assert c.step == 1 and goals(out)                                    # next decision, one step later
+
+
+def test_warm_up_leaves_knowledge_untouched(topo, policy):
+    kn = RuntimeKnowledge(topo, policy)
+    before = kn.status.copy()
+    kn.warm_up(topo.robot_start_indices())
+    assert kn.tk is None and (kn.status == before).all() and not kn.pending

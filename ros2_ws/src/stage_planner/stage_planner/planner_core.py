@@ -8,7 +8,8 @@ Phases::
     INIT --(startup_wait_s: resume from own last state or start at the map's start node)--> PROBING
     PROBING --(every unknown vulnerable edge at the node reported, or probe_timeout_s)--> WAITING
     WAITING --(lockstep: every live teammate reached this step [+ their reveals, bounded]; async: at once)
-            --> decide --> NAVIGATING (or, for 'stay', straight to the next step's PROBING)
+            --> decide --> NAVIGATING (a 'stay': lockstep goes straight to the next step's PROBING,
+            async holds for async_stay_s)
     NAVIGATING --(odometry within arrival_radius of the goal)--> step += 1, PROBING
     NAVIGATING --(watchdog: no progress, goal resent once, still none)--> edge reported BLOCKED
             (source 'watchdog'), WAITING at the same step (decide again on the updated graph)
@@ -556,6 +557,12 @@ class RuntimeKnowledge:
         else:
             self.tk.apply_reveals(rev)     # re-decision at the same step (watchdog)
         self.status = self.tk.status.copy()
+
+    def warm_up(self, nodes: np.ndarray) -> None:
+        """One throw-away decision on a scratch copy of the start knowledge: lazy initialisation in
+        the policy (torch kernels, allocator) happens at start-up, not in the first real decision."""
+        from .env import TeamKnowledge
+        self.policy.act(TeamKnowledge(self.static, nodes, []).observation(), np.random.default_rng(0), greedy=True)
 
     def decide(self, nodes: np.ndarray, step: int, me: int) -> int:
         """Sync to ``step`` and return robot ``me``'s action slot (policy on B = 1, greedy)."""

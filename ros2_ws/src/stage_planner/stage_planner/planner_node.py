@@ -74,6 +74,8 @@ class PlannerNode(Node):
         self.cfg: PlannerConfig = from_mapping(values)
         self.topo = load_map_for(self.cfg)
         self.policy = load_policy_for(self.cfg, self.topo)
+        if 'torch' in sys.modules:   # B = 1 inference gains nothing from threads; N planners share the cores
+            sys.modules['torch'].set_num_threads(1)
         self.state_file = self.cfg.state_file or default_state_file(self.cfg.robot)
 
     def start(self) -> None:
@@ -81,7 +83,11 @@ class PlannerNode(Node):
         log = self.get_logger()
         log.info(cfg.log_line())
         resume = read_resume(self.state_file, cfg.resume_max_age_s, now)
-        self.core = PlannerCore(topo, cfg, RuntimeKnowledge(topo, self.policy, cfg.seed), now, resume=resume)
+        kn = RuntimeKnowledge(topo, self.policy, cfg.seed)
+        t0 = time.perf_counter()
+        kn.warm_up(topo.robot_start_indices())
+        log.info(f'policy warm-up decision took {(time.perf_counter() - t0) * 1e3:.1f} ms')
+        self.core = PlannerCore(topo, cfg, kn, time.time(), resume=resume)
         self.edge_pub = make_publisher(self, 'edge_status')
         self.state_pub = make_publisher(self, 'robot_state')
         self.goal_pub = self.create_publisher(PoseStamped, topics.goal_pose(cfg.robot), command_qos())
