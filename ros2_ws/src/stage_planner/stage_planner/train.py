@@ -332,25 +332,12 @@ def write_curve(curve: List[dict], base: str, title: str, optimum: Optional[floa
 
 
 def exact_optimum(topo) -> Optional[float]:
-    """Exact optimal mean capture time from L1's ``stage_planner.exact`` if available (else None)."""
+    """Exact optimal mean capture time (``stage_planner.exact.ExactPlanner``); None if intractable."""
     try:
-        from . import exact
+        from .exact import ExactPlanner
+        return float(ExactPlanner(topo).optimal_mean_capture_time())
     except Exception:
         return None
-    for name in ('optimal_capture_time', 'exact_optimum', 'solve'):
-        fn = getattr(exact, name, None)
-        if fn is None:
-            continue
-        try:
-            r = fn(topo)
-        except Exception:
-            return None
-        v = getattr(r, 'mean_capture_time', getattr(r, 'value', r))
-        try:
-            return float(v)
-        except (TypeError, ValueError):
-            return None
-    return None
 
 
 def final_eval(topo, policy, episodes: int, seed: int) -> dict:

@@ -1,0 +1,166 @@
+#!/usr/bin/env python3
+"""Reproduce STAGE Table I (ablations on simple_case at p = 0.3 / 0.5 / 0.7) on this machine.
+
+For every variant (STAGE, no_bi_scale, no_long_range, no_counterfactual, no_entropy) x p x seed it
+trains with the library trainer from ``config/train_simple_case.yaml`` (reduced budget: see
+``--updates`` / ``--seeds``), evaluates the greedy policy over ``--episodes`` episodes with
+``stage_planner.evaluate.evaluate`` and writes ``results/table1.md`` + ``results/table1.csv`` with the
+paper's numbers and the exact optimum (``stage_planner.exact``) beside ours. Per-run results are
+cached as JSON under ``--work`` so an interrupted run resumes; the table is rewritten after every run.
+
+    nice python scripts/reproduce_table1.py --seeds 1 --updates 200 --episodes 2000
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import sys
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CONFIG = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'config', 'train_simple_case.yaml')
+PAPER = {  # Table I of the paper (mean capture time; 10 training runs x 1,000 searches each)
+    'none': (5.481, 4.982, 4.529),
+    'no_bi_scale': (5.756, 5.475, 5.244),
+    'no_long_range': (5.769, 5.401, 5.205),
+    'no_counterfactual': (5.701, 5.962, 6.191),
+    'no_entropy': (5.510, 5.456, 5.092),
+}
+LABEL = {'none': 'STAGE', 'no_bi_scale': 'No Bi-Scale GAT Encoder', 'no_long_range': 'No Long-Range GAT',
+         'no_counterfactual': 'No Counterfactual Marginalization', 'no_entropy': 'No Entropy Regularization'}
+PS = (0.3, 0.5, 0.7)
+
+
+def run_one(variant: str, p: float, seed: int, args) -> dict:
+    import torch
+    from topo_map.loader import ScenarioOverrides, load_map
+    from stage_planner.evaluate import evaluate
+    from stage_planner.train import train
+    from stage_planner.train_config import TrainConfig
+    tc = TrainConfig.from_yaml(args.config)
+    over = {'passable_prob': p, 'seed': seed, 'ablation': variant, 'threads': 1}
+    if args.updates:
+        over['updates'] = args.updates
+    if args.max_minutes:
+        over['max_minutes'] = args.max_minutes
+    tc = TrainConfig.from_dict(over, tc)
+    tc = (tc.apply_ablation() if variant != 'none' else tc).validate()
+    topo = load_map('simple_case', ScenarioOverrides(passable_prob=p))
+    torch.manual_seed(seed)
+    res = train(tc, topo, progress=False, log=lambda s: None)
+    ev = evaluate(topo, res['trainer'].policy(), episodes=args.episodes, seed=50_000 + seed, batch=1000)
+    return {'variant': variant, 'p': p, 'seed': seed, 'mean_capture_time': ev.mean_capture_time,
+            'ci95': ev.ci95, 'episodes': ev.episodes, 'updates_run': res['updates_run'],
+            'episodes_trained': res['trainer'].episodes_done, 'train_wall_s': res['wall_time']}
+
+
+def exact_optima() -> dict:
+    from topo_map.loader import ScenarioOverrides, load_map
+    from stage_planner.exact import ExactPlanner
+    return {p: ExactPlanner(load_map('simple_case', ScenarioOverrides(passable_prob=p))).optimal_mean_capture_time()
+            for p in PS}
+
+
+def cpu_model() -> str:
+    try:
+        with open('/proc/cpuinfo') as f:
+            for line in f:
+                if line.startswith('model name'):
+                    return line.split(':', 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or 'unknown'
+
+
+def write_table(runs: list, opt: dict, args, wall: float) -> None:
+    import numpy as np
+    agg = {}
+    for r in runs:
+        agg.setdefault((r['variant'], r['p']), []).append(r)
+    os.makedirs(os.path.dirname(args.md), exist_ok=True)
+    with open(args.csv, 'w', newline='') as f:
+        w = csv.writer(f)
+        w.writerow(['variant', 'p', 'ours_mean', 'ours_sd_over_seeds', 'seeds', 'eval_episodes_per_seed',
+                    'paper', 'exact_optimum', 'mean_train_wall_s'])
+        for v in PAPER:
+            for j, p in enumerate(PS):
+                rs = agg.get((v, p), [])
+                ms = [r['mean_capture_time'] for r in rs]
+                w.writerow([v, p, f'{np.mean(ms):.3f}' if ms else '', f'{np.std(ms):.3f}' if len(ms) > 1 else '',
+                            len(ms), args.episodes, PAPER[v][j], f'{opt[p]:.3f}',
+                            f'{np.mean([r["train_wall_s"] for r in rs]):.0f}' if rs else ''])
+    lines = ['# Table I reproduction: STAGE ablations on simple_case (mean capture time, lower is better)', '',
+             f'Machine: {os.cpu_count()} CPUs, {cpu_model()}, {platform.platform()}; torch threads 1 per run; '
+             f'shared with other jobs (run under `nice`).', '',
+             f'Command: `{" ".join(["python"] + sys.argv)}`', '',
+             f'Protocol (ours, reduced): {args.seeds} training seed(s) per cell, training config '
+             f'`{os.path.relpath(args.config, REPO)}`' + (f' with updates={args.updates}' if args.updates else '')
+             + (f', max_minutes={args.max_minutes}' if args.max_minutes else '')
+             + f'; each trained greedy policy evaluated over {args.episodes} episodes (uncaptured counts T = 20). '
+             'Paper: 10 training runs x 1,000 searches. Exact optimum: `stage_planner.exact` (full-information DP over team knowledge).',
+             '', f'Total wall time of this run: {wall / 60:.1f} min for {len(runs)} training runs.', '',
+             '| Variant | p = 0.3 ours | paper | p = 0.5 ours | paper | p = 0.7 ours | paper |',
+             '|---|---|---|---|---|---|---|']
+    for v in PAPER:
+        cells = []
+        for j, p in enumerate(PS):
+            ms = [r['mean_capture_time'] for r in agg.get((v, p), [])]
+            ours = (f'{np.mean(ms):.3f}' + (f' ± {np.std(ms):.3f}' if len(ms) > 1 else '')) if ms else 'not run'
+            cells += [ours, f'{PAPER[v][j]:.3f}']
+        lines.append(f'| {LABEL[v]} | ' + ' | '.join(cells) + ' |')
+    lines.append('| Exact optimum | ' + ' | '.join(f'{opt[p]:.3f} | ' for p in PS) + '')
+    lines[-1] = '| Exact optimum | ' + ' | '.join(f'{opt[p]:.3f} | –' for p in PS) + ' |'
+    lines += ['', '± = standard deviation over training seeds (when more than one).', '',
+              'Per run (variant, p, seed: mean capture time, updates, training wall s):', '']
+    for r in sorted(runs, key=lambda r: (list(PAPER).index(r['variant']), r['p'], r['seed'])):
+        lines.append(f'- {r["variant"]}, p={r["p"]}, seed {r["seed"]}: {r["mean_capture_time"]:.3f} '
+                     f'(± {r["ci95"]:.3f} ci95, {r["episodes"]} ep), {r["updates_run"]} updates, '
+                     f'{r["train_wall_s"]:.0f} s')
+    with open(args.md, 'w') as f:
+        f.write('\n'.join(lines) + '\n')
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--seeds', type=int, default=1)
+    ap.add_argument('--updates', type=int, default=None, help='override TrainConfig.updates')
+    ap.add_argument('--max-minutes', type=float, default=None, help='override TrainConfig.max_minutes')
+    ap.add_argument('--episodes', type=int, default=2000, help='evaluation episodes per trained policy')
+    ap.add_argument('--variants', default=','.join(PAPER))
+    ap.add_argument('--config', default=CONFIG)
+    ap.add_argument('--work', default=os.path.join(REPO, 'results', 'table1_runs'))
+    ap.add_argument('--md', default=os.path.join(REPO, 'results', 'table1.md'))
+    ap.add_argument('--csv', default=os.path.join(REPO, 'results', 'table1.csv'))
+    args = ap.parse_args(argv)
+    variants = [v for v in args.variants.split(',') if v]
+    bad = [v for v in variants if v not in PAPER]
+    if bad:
+        print(f'reproduce_table1: unknown variant(s) {", ".join(bad)} (choose from {", ".join(PAPER)})', file=sys.stderr)
+        return 2
+    os.makedirs(args.work, exist_ok=True)
+    opt = exact_optima()
+    t0 = time.time()
+    runs = []
+    for seed in range(args.seeds):
+        for p in PS:
+            for v in variants:
+                path = os.path.join(args.work, f'{v}_p{int(round(p * 10)):02d}_s{seed}.json')
+                if os.path.isfile(path):
+                    with open(path) as f:
+                        runs.append(json.load(f))
+                    continue
+                r = run_one(v, p, seed, args)
+                with open(path, 'w') as f:
+                    json.dump(r, f, indent=1)
+                runs.append(r)
+                print(f'{v} p={p} seed {seed}: {r["mean_capture_time"]:.3f} ({r["train_wall_s"]:.0f} s)', flush=True)
+                write_table(runs, opt, args, time.time() - t0)
+    write_table(runs, opt, args, time.time() - t0)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

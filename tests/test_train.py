@@ -1,0 +1,105 @@
+"""TrainConfig, stage-train CLI refusals, and a reduced training smoke test."""
+import os
+import subprocess
+import sys
+
+import pytest
+
+from stage_planner.train_config import ABLATIONS, ConfigError, TrainConfig
+from stage_planner import train as train_mod
+
+
+def test_ablation_flags():
+    assert TrainConfig(ablation='no_bi_scale').apply_ablation().bi_scale is False
+    assert TrainConfig(ablation='no_long_range').apply_ablation().long_range is False
+    assert TrainConfig(ablation='no_counterfactual').apply_ablation().counterfactual is False
+    c = TrainConfig(ablation='no_entropy').apply_ablation()
+    assert c.entropy_reg is False and c.beta(0) == 0.0
+    assert TrainConfig(ablation='structure_blind').apply_ablation().structure_blind is True
+    base = TrainConfig().apply_ablation()
+    assert base.bi_scale and base.long_range and base.counterfactual and base.entropy_reg
+    assert set(ABLATIONS) == {'none', 'no_bi_scale', 'no_long_range', 'no_counterfactual', 'no_entropy',
+                              'structure_blind'}
+    with pytest.raises(ConfigError):
+        TrainConfig(ablation='bogus').apply_ablation()
+
+
+def test_beta_schedule():
+    c = TrainConfig(updates=100, beta_start=0.5, beta_end=0.1, anneal_fraction=0.5)
+    assert c.beta(0) == pytest.approx(0.5)
+    assert c.beta(25) == pytest.approx(0.3)
+    assert c.beta(50) == pytest.approx(0.1) == c.beta(99)
+    assert TrainConfig(entropy_anneal=False, beta_start=0.2).beta(99) == 0.2
+
+
+def test_yaml_loading(tmp_path):
+    p = tmp_path / 'c.yaml'
+    p.write_text('updates: 7\nbeta_start: 1\nbi_scale: false\n')
+    c = TrainConfig.from_yaml(str(p))
+    assert c.updates == 7 and c.beta_start == 1.0 and c.bi_scale is False
+    for text, msg in [('bogus_field: 1\n', 'unknown field'), ('updates: many\n', 'must be a number'),
+                      ('bi_scale: 3\n', 'true/false'), ('[1, 2]\n', 'mapping'), ('a: [\n', 'not valid YAML')]:
+        p.write_text(text)
+        with pytest.raises(ConfigError, match=msg):
+            TrainConfig.from_yaml(str(p))
+    with pytest.raises(ConfigError, match='cannot read'):
+        TrainConfig.from_yaml(str(tmp_path / 'missing.yaml'))
+
+
+def test_validate():
+    with pytest.raises(ConfigError, match='passable_prob'):
+        TrainConfig(passable_prob=1.5).validate()
+    with pytest.raises(ConfigError, match='divisible'):
+        TrainConfig(hidden=30, heads=4).validate()
+
+
+@pytest.mark.parametrize('argv, words', [
+    (['--map', 'no_such_map'], 'no_such_map'),
+    (['--ablation', 'bogus'], 'ablation'),
+    (['--passable-prob', '2'], 'passable'),
+    (['--config', '/nonexistent.yaml'], 'cannot read'),
+    (['--updates', '0'], 'updates'),
+])
+def test_cli_bad_flags_one_line_exit_2(tmp_path, capsys, argv, words):
+    out = str(tmp_path / 'x.pt')
+    assert train_mod.main(argv + ['--out', out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err, err
+    assert not os.path.exists(out)
+
+
+def test_cli_bad_out(tmp_path, capsys):
+    assert train_mod.main(['--out', str(tmp_path / 'x.txt')]) == 2
+    assert '.pt' in capsys.readouterr().err
+    assert train_mod.main(['--out', str(tmp_path / 'nodir' / 'x.pt')]) == 2
+    assert 'does not exist' in capsys.readouterr().err
+
+
+def test_cli_unknown_flag_exit_2():
+    r = subprocess.run([sys.executable, '-m', 'stage_planner.train', '--bogus', '--out', 'x.pt'],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert 'unrecognized arguments' in r.stderr
+
+
+@pytest.mark.slow
+def test_training_smoke_improves_over_untrained(tmp_path):
+    """~20 updates on simple_case (p = 0.5): the greedy policy beats the untrained one (< 60 s)."""
+    import time
+    from topo_map.loader import ScenarioOverrides, load_map
+    topo = load_map('simple_case', ScenarioOverrides(passable_prob=0.5))
+    cfg = TrainConfig(passable_prob=0.5, updates=20, batch_episodes=32, eval_every=10, eval_episodes=200,
+                      heads=2, td_lambda=0.8, beta_start=0.5, max_minutes=0.9, seed=0)
+    t0 = time.time()
+    res = train_mod.train(cfg, topo, progress=False, log=lambda s: None)
+    assert time.time() - t0 < 60
+    first, best = res['curve'][0]['mean_capture_time'], res['best_eval'].mean
+    assert first >= 19.0                 # untrained greedy: never captures on this map
+    assert best < first - 5.0, res['curve']
+    # the CLI writes every artefact
+    out = str(tmp_path / 'p.pt')
+    rc = train_mod.main(['--passable-prob', '0.5', '--updates', '2', '--final-eval-episodes', '100',
+                         '--no-progress', '--out', out])
+    assert rc == 0
+    for ext in ('.pt', '.json', '.curve.csv', '.curve.png'):
+        assert os.path.isfile(out[:-3] + ext)
