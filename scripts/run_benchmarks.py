@@ -430,7 +430,19 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float) -> None:
         L.append('')
     L += ['## Where STAGE is not the lowest', '', stage_sentence(agg, rows, cfg), '']
     milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
-    L += ['## Configuration', '',
+    inv = []
+    ip = os.path.join(cfg.out, 'benchmarks_raw', 'invocations.jsonl')
+    if os.path.isfile(ip):
+        with open(ip) as f:
+            inv = [json.loads(ln) for ln in f if ln.strip()]
+    learned = [r for r in rows if r['method'] in LEARNED]
+    L += ['## Invocations that produced these results (resumable runs add up)', '']
+    L += [f'- {i["started_utc"]} UTC: `{i["command"]}`' for i in inv] or ['- (no invocation log)']
+    if learned:
+        L += ['', 'Training actually done per learned policy (updates / episodes / wall s): '
+              + '; '.join(f'{r["map"]} N={r["team_size"]} {r["method"]} s{r["seed"]}: {r.get("updates_run")} / '
+                          f'{r.get("episodes_trained")} / {float(r.get("train_wall_s") or 0):.0f}' for r in learned)]
+    L += ['', '## Configuration (of the invocation that wrote this report)', '',
           f'- command: `{command}`',
           f'- maps {cfg.maps}, team sizes {cfg.team_sizes}, seeds {cfg.seeds}, episodes: planners '
           f'{cfg.k("optimistic")}, MILP {cfg.k("milp")}, learned {cfg.k("stage")} per seed; eval seed '
@@ -465,6 +477,10 @@ def main(argv=None) -> int:
     print('run_benchmarks config: ' + json.dumps(dataclasses.asdict(cfg)), file=sys.stderr)
     t0 = time.time()
     if not report_only:
+        os.makedirs(os.path.join(cfg.out, 'benchmarks_raw'), exist_ok=True)
+        with open(os.path.join(cfg.out, 'benchmarks_raw', 'invocations.jsonl'), 'a') as f:
+            f.write(json.dumps({'command': command, 'started_utc': time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime()),
+                                'config': dataclasses.asdict(cfg)}) + '\n')
         todo = [t for t in tasks_for(cfg) if not os.path.isfile(raw_path(cfg, *t))]
         print(f'run_benchmarks: {len(todo)} configuration(s) to run, '
               f'{len(tasks_for(cfg)) - len(todo)} already done', file=sys.stderr)
