@@ -87,3 +87,27 @@ def test_bringup_bad_arguments_one_line(capsys, argv, needle):
     assert bringup.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0] and err[0].startswith('stage-bringup: error:')
+
+
+def test_stop_all_escalates_sigint_sigterm(tmp_path):
+    """A child that ignores SIGINT is stopped by the SIGTERM that follows; one that handles SIGINT
+    exits on it. Logs are streamed with the child's label."""
+    import time
+    from stage_planner.nodes_spec import NodeSpec
+    stubborn = ("import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); "
+                "time.sleep(60)")
+    polite = "import time; print('up', flush=True); time.sleep(60)"
+    lines = []
+    kids = [bringup.Child(NodeSpec(name, 'p', 'e', 'm', '', ()), [sys.executable, '-c', code],
+                          str(tmp_path / f'{name}.log'), lambda c, l: lines.append((c.spec.label, l)))
+            for name, code in (('stubborn', stubborn), ('polite', polite))]
+    end = time.monotonic() + 20
+    while len(lines) < 2 and time.monotonic() < end:
+        time.sleep(0.05)
+    t0 = time.monotonic()
+    bringup.stop_all(kids, grace=1.0)
+    assert ('polite', 'up') in lines and ('stubborn', 'up') in lines
+    codes = {k.spec.name: k.proc.returncode for k in kids}
+    assert codes['polite'] == -2 or codes['polite'] == 1        # KeyboardInterrupt traceback exits 1
+    assert codes['stubborn'] == -15                              # SIGTERM
+    assert time.monotonic() - t0 < 5.0
