@@ -79,6 +79,7 @@ def run_node(args, timeout=60):
     (['-p', 'robot:=robot1', '-p', 'timing:=sometimes'], 'parameter timing'),
     (['-p', 'robot:=robot1', '-p', 'nav_timeout_s:=-3.0'], 'parameter nav_timeout_s'),
     (['-p', 'robot:=robot1', '-p', 'map:=no_such_map'], 'parameter map'),
+    (['-p', 'robot:=robot1', '-p', 'goal_backend:=carrier_pigeon'], 'parameter goal_backend'),
 ])
 def test_node_exits_with_one_line(ros_env, args, needle):
     r = run_node(args)
@@ -101,3 +102,15 @@ def test_resume_record_rules(tmp_path):
     assert read_resume(str(f), 50.0, 1000.0) is None                      # too old
     f.write_text(json.dumps({'saved': 900.0, 'phase': 'holding', 'step': 3}))
     assert read_resume(str(f), 600.0, 1000.0) is None                     # mission over
+
+
+@pytest.mark.ros
+def test_navigate_to_pose_without_nav2_is_one_line(ros_env):
+    try:
+        import nav2_msgs  # noqa: F401
+        pytest.skip('nav2_msgs installed: the backend would start')
+    except ImportError:
+        pass
+    r = run_node(['-p', 'robot:=robot1', '-p', 'goal_backend:=navigate_to_pose'])
+    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and 'needs nav2_msgs' in lines[0], r.stderr

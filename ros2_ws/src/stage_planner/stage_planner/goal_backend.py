@@ -2,8 +2,9 @@
 
 :class:`GoalBackend` is the interface; :class:`PoseTopicBackend` (default, 'pose_topic') hands a
 :class:`PoseGoal` to a publish function that the node binds to ``/<robot>/goal_pose``
-(geometry_msgs/PoseStamped, frame ``map``). A Nav2 ``NavigateToPose`` action client can implement
-the same interface where nav2_msgs is installed (send = send_goal_async, cancel = cancel_goal_async).
+(geometry_msgs/PoseStamped, frame ``map``). The Nav2 ``NavigateToPose`` action client
+(``goal_backend: navigate_to_pose``) implements the same interface in :mod:`.planner_node`, where
+rclpy lives; it needs nav2_msgs.
 """
 from __future__ import annotations
 

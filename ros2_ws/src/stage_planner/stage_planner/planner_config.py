@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 from typing import Any, Dict
 
 TIMINGS = ('lockstep', 'async')
-GOAL_BACKENDS = ('pose_topic',)   # 'navigate_to_pose' can be added where nav2_msgs exists
+GOAL_BACKENDS = ('pose_topic', 'navigate_to_pose')   # the latter needs nav2_msgs (planner_node)
 BASELINE_PREFIX = 'baseline:'
 
 
@@ -30,7 +30,7 @@ class PlannerConfig:
     policy: str = 'baseline:optimistic'  # checkpoint path (.pt) or 'baseline:<name>'
     num_robots: int = 0                # team-size override (ScenarioOverrides); 0 = as in the map
     horizon: int = 0                   # horizon override; 0 = as in the map
-    goal_backend: str = 'pose_topic'   # how goals reach the robot: PoseStamped on /<robot>/goal_pose
+    goal_backend: str = 'pose_topic'   # 'pose_topic': PoseStamped on /<robot>/goal_pose; 'navigate_to_pose': Nav2 action
     arrival_radius: float = 0.0        # metres; 0 = the map's arrival_radius
     timing: str = 'lockstep'           # 'lockstep': decide step t+1 once every live teammate reached t; 'async'
     teammate_timeout_s: float = 30.0   # a teammate silent this long counts as gone

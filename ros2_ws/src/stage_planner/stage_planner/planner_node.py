@@ -34,7 +34,7 @@ from stage_msgs_py.qos import command_qos, sensor_qos, shared_state_qos
 from stage_msgs_py.ros import make_publisher
 
 from .arrival import quaternion_from_yaw, yaw_from_quaternion
-from .goal_backend import PoseGoal, make_backend
+from .goal_backend import GoalBackend, PoseGoal, make_backend
 from .planner_config import (ConfigError, PlannerConfig, field_defaults, from_mapping, load_map_for,
                              load_policy_for)
 from .planner_core import Log, Phase, PlannerCore, Publish, RuntimeKnowledge, SendGoal
@@ -61,6 +61,50 @@ def read_resume(path: str, max_age_s: float, now: float) -> Optional[dict]:
     return rec
 
 
+def pose_stamped(g: PoseGoal, stamp) -> PoseStamped:
+    m = PoseStamped()
+    m.header.frame_id = g.frame_id
+    m.header.stamp = stamp
+    m.pose.position.x, m.pose.position.y = g.x, g.y
+    qx, qy, qz, qw = quaternion_from_yaw(g.yaw)
+    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = qx, qy, qz, qw
+    return m
+
+
+class NavigateToPoseBackend(GoalBackend):
+    """Goals as Nav2 ``NavigateToPose`` actions on ``/<robot>/navigate_to_pose`` (a new goal
+    replaces the previous one, as Nav2 preempts). Needs nav2_msgs; progress is still judged from
+    odometry by the planner's watchdog."""
+
+    name = 'navigate_to_pose'
+
+    def __init__(self, node: Node, robot: str):
+        try:
+            from nav2_msgs.action import NavigateToPose
+        except ImportError:
+            raise ConfigError('parameter goal_backend: navigate_to_pose needs nav2_msgs, which is not installed '
+                              '(use pose_topic)') from None
+        from rclpy.action import ActionClient
+        self._node, self._type = node, NavigateToPose
+        self.client = ActionClient(node, NavigateToPose, f'/{robot}/navigate_to_pose')
+        self._handle = None
+
+    def send(self, goal: PoseGoal) -> None:
+        if not self.client.server_is_ready():
+            self._node.get_logger().warning('NavigateToPose server not available yet: goal sent anyway',
+                                            throttle_duration_sec=5.0)
+        msg = self._type.Goal()
+        msg.pose = pose_stamped(goal, self._node.get_clock().now().to_msg())
+        self.client.send_goal_async(msg).add_done_callback(self._accepted)
+
+    def _accepted(self, fut) -> None:
+        self._handle = fut.result()
+
+    def cancel(self) -> None:
+        if self._handle is not None:
+            self._handle.cancel_goal_async()
+
+
 class PlannerNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
@@ -77,6 +121,10 @@ class PlannerNode(Node):
         if 'torch' in sys.modules:   # B = 1 inference gains nothing from threads; N planners share the cores
             sys.modules['torch'].set_num_threads(1)
         self.state_file = self.cfg.state_file or default_state_file(self.cfg.robot)
+        # before any log line: a backend that cannot start is a one-line error too
+        self.goal_pub = self.create_publisher(PoseStamped, topics.goal_pose(self.cfg.robot), command_qos())
+        self.backend = (NavigateToPoseBackend(self, self.cfg.robot) if self.cfg.goal_backend == 'navigate_to_pose'
+                        else make_backend(self.cfg.goal_backend, self._publish_goal))
 
     def start(self) -> None:
         cfg, topo, now = self.cfg, self.topo, time.time()
@@ -90,8 +138,6 @@ class PlannerNode(Node):
         self.core = PlannerCore(topo, cfg, kn, time.time(), resume=resume)
         self.edge_pub = make_publisher(self, 'edge_status')
         self.state_pub = make_publisher(self, 'robot_state')
-        self.goal_pub = self.create_publisher(PoseStamped, topics.goal_pose(cfg.robot), command_qos())
-        self.backend = make_backend(cfg.goal_backend, self._publish_goal)
         self.subs = [self.create_subscription(Odometry, topics.odom(cfg.robot), self._on_odom, sensor_qos()),
                      self.create_subscription(String, topics.edge_probe(cfg.robot), self._on_probe, shared_state_qos())]
         for kind, topic in topics.KIND_TOPICS.items():
@@ -99,6 +145,7 @@ class PlannerNode(Node):
         self.timer = self.create_timer(cfg.decision_period_s, self._on_timer)
         self._saved = None
         self._goal_sent_at = None
+        self._cancelled = False
         self.decision_ms: List[float] = []
         log.info(f'planner for {cfg.robot} on map {topo.name!r} ({topo.num_nodes} nodes, team '
                  f'{", ".join(topo.robot_names)}), policy {getattr(self.policy, "name", cfg.policy)!r}, '
@@ -133,13 +180,7 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ outputs
     def _publish_goal(self, g: PoseGoal) -> None:
-        m = PoseStamped()
-        m.header.frame_id = g.frame_id
-        m.header.stamp = self.get_clock().now().to_msg()
-        m.pose.position.x, m.pose.position.y = g.x, g.y
-        qx, qy, qz, qw = quaternion_from_yaw(g.yaw)
-        m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = qx, qy, qz, qw
-        self.goal_pub.publish(m)
+        self.goal_pub.publish(pose_stamped(g, self.get_clock().now().to_msg()))
 
     def _run(self, cmds) -> None:
         log = self.get_logger()
@@ -160,6 +201,9 @@ class PlannerNode(Node):
                     log.error(c.text)
         if cmds:
             self._save()
+            if self.core.phase in (Phase.HOLDING, Phase.DONE) and not self._cancelled:
+                self._cancelled = True
+                self.backend.cancel()
 
     def _save(self) -> None:
         key = (self.core.step, self.core.node, self.core.phase, len(self.core.kn.pending),
