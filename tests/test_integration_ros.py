@@ -243,3 +243,14 @@ def test_bad_messages_rejected_and_change_nothing(team_factory):
         # a conflicting state (robot2 at node 5 at step 0) reaches robot1; robot2 ignores its own name
         assert ('rejected robot_state from robot2' in log) == (robot == 'robot1')
     assert 'ignored odometry' in '\n'.join(team.log('robot1/stage_planner'))
+
+
+def test_bringup_wall_timeout_stops_everything(tmp_path, ros_env):
+    """--timeout before the mission ends: exit 1, every child stopped by SIGINT (no SIGKILL needed)."""
+    cfg = BringupConfig(policy='baseline:optimistic', scenario=SCN['blocked'], time_scale=0.2,
+                        out_dir=str(tmp_path / 'out'), with_map_server=False)
+    t0 = time.monotonic()
+    res = bringup.run(cfg, timeout=5.0, quiet=True)
+    assert res['state'] == 'wall_timeout' and res['exit'] == 1
+    assert all(code is not None and code != -9 for code in res['exit_codes'].values()), res['exit_codes']
+    assert time.monotonic() - t0 < 20
