@@ -372,3 +372,14 @@ def test_warm_up_leaves_knowledge_untouched(topo, policy):
     before = kn.status.copy()
     kn.warm_up(topo.robot_start_indices())
     assert kn.tk is None and (kn.status == before).all() and not kn.pending
+
+
+def test_never_heard_teammate_times_out_while_we_keep_moving(topo, policy):
+    c = core_for(topo, policy, timing='async', teammate_timeout_s=5.0)
+    c.tick(0.0)
+    t = 0.0
+    while t < 6.0:                      # our phases change all the time; robot2 never speaks
+        t += 0.5
+        c.on_odom(*topo.positions()[c.goal], 0.0, t)
+        c.tick(t)
+    assert not c.team['robot2'].alive

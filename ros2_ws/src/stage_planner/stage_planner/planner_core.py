@@ -138,6 +138,8 @@ class PlannerCore:
         self.node = self.topo.robot_start_indices()[self.me_idx]
         self.goal = self.node
         self.phase_since = now           # when the current phase began
+        self.started_at = now            # when INIT ended (a never-heard teammate times out from here)
+        self.map_hash = topo.content_hash()
         self.pose: Optional[tuple] = None  # last valid (x, y, yaw)
         self.stop_reason = ''
         self.last_state_pub = -math.inf
@@ -186,7 +188,7 @@ class PlannerCore:
 
     def resume_record(self) -> dict:
         """What the adapter persists after each step (restart support)."""
-        return {'robot': self.me, 'map_hash': self.topo.content_hash(), 'step': self.step,
+        return {'robot': self.me, 'map_hash': self.map_hash, 'step': self.step,
                 'node': self.nid(self.node), 'knowledge': self.kn.record(),
                 'phase': self.phase.value, 'stop_reason': self.stop_reason}
 
@@ -218,8 +220,9 @@ class PlannerCore:
 
     def _start(self, now: float) -> List[Command]:
         out: List[Command] = []
+        self.started_at = now
         r = self.resume
-        if r and r.get('robot') == self.me and r.get('map_hash') == self.topo.content_hash() \
+        if r and r.get('robot') == self.me and r.get('map_hash') == self.map_hash \
                 and self.topo.has_node(r.get('node', -1)):
             self.step = int(r['step'])
             self.node = self.goal = self.topo.index(int(r['node']))
@@ -245,7 +248,7 @@ class PlannerCore:
         out: List[Command] = []
         for t in self.team.values():
             if t.alive and now - t.heard > self.cfg.teammate_timeout_s and self.phase != Phase.INIT:
-                if t.heard == -math.inf and now - self.phase_since < self.cfg.teammate_timeout_s:
+                if t.heard == -math.inf and now - self.started_at < self.cfg.teammate_timeout_s:
                     continue   # never heard: give it teammate_timeout_s from our start
                 t.alive = False
                 out.append(Log('warn', f'teammate {t.name} silent for more than {self.cfg.teammate_timeout_s:g} s:'
@@ -340,7 +343,7 @@ class PlannerCore:
         if msg.robot == self.me:
             if self.phase == Phase.INIT and (self.resume is None or msg.step > int(self.resume.get('step', -1))) \
                     and msg.alive:
-                self.resume = {'robot': self.me, 'map_hash': self.topo.content_hash(), 'step': msg.step,
+                self.resume = {'robot': self.me, 'map_hash': self.map_hash, 'step': msg.step,
                                'node': msg.node}
             return []     # our own echo
         t = self.team[msg.robot]
