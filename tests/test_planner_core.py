@@ -383,3 +383,17 @@ def test_never_heard_teammate_times_out_while_we_keep_moving(topo, policy):
         c.on_odom(*topo.positions()[c.goal], 0.0, t)
         c.tick(t)
     assert not c.team['robot2'].alive
+
+
+def test_restart_keeps_reveals_made_while_down(topo, policy):
+    """A reveal broadcast while the planner was dead (received during INIT) survives the restore
+    of its older resume record."""
+    c = _ready(topo, policy)
+    rec = json.loads(json.dumps(c.resume_record()))
+    new = PlannerCore(topo, dataclasses.replace(c.cfg, startup_wait_s=1.0), RuntimeKnowledge(topo, policy),
+                      now=10.0, resume=rec)
+    new.on_text('edge_status', to_json(EdgeStatus(edge=(4, 5), status='blocked', reporter='robot2', stamp=1.0,
+                                                  source='watchdog')), 10.1)
+    new.tick(11.5)
+    assert new.phase != Phase.INIT and new.kn.status[new.edge_row[(4, 5)]] == 2
+    assert new.kn.status[new.edge_row[(3, 16)]] == 1          # from the record

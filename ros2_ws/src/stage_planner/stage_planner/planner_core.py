@@ -149,6 +149,7 @@ class PlannerCore:
         self.rejected = 0                # messages rejected with a warning (all topics)
         self.history: Dict[int, int] = {}   # own step -> dense node
         self.wire_reveals: Dict[tuple, str] = {}   # edge ids -> status, every valid EdgeStatus received
+        self._init_reveals: List[tuple] = []       # (edge row, status, source, reporter) applied during INIT
 
     # ================================================================ helpers
     def _warn(self, key: str, text: str, now: float) -> List[Command]:
@@ -228,6 +229,8 @@ class PlannerCore:
             self.node = self.goal = self.topo.index(int(r['node']))
             if r.get('knowledge'):
                 self.kn.restore(r['knowledge'])
+                for k, s, src, who in self._init_reveals:   # learnt over DDS while we were down
+                    out += self._apply_edge(k, s, src, now, who)[1]
             out.append(Log('info', f'resuming at step {self.step}, node {r["node"]} (from own last state)'))
             if r.get('phase') in (Phase.HOLDING.value, Phase.DONE.value):
                 self.phase, self.stop_reason = Phase(r['phase']), r.get('stop_reason', '')
@@ -332,6 +335,8 @@ class PlannerCore:
         if status == EdgeStatus.PASSABLE and not self.vulnerable[k]:
             return []   # a non-vulnerable edge is passable unless a watchdog said otherwise
         changed, out = self._apply_edge(k, status, msg.source, now, msg.reporter)
+        if changed and self.phase == Phase.INIT:
+            self._init_reveals.append((k, status, msg.source, msg.reporter))
         if changed:
             # relay once so the reveal outlives its original publisher (restart recovery)
             out.append(Publish(msg))
