@@ -186,7 +186,9 @@ def _publish_bad_messages():
                                       '"mode":"idle","alive":true,"stamp":1}',
                              '{"v":1,"kind":"robot_state","robot":"robot2","node":5,"goal":5,"step":0,'
                              '"mode":"arrived","alive":true,"stamp":1}'],
-        topics.TARGET_FOUND: ['nope', '{"v":1,"kind":"target_found","robot":"robot9","node":17,"stamp":1}'],
+        topics.TARGET_FOUND: ['nope', '{"v":1,"kind":"target_found","robot":"robot9","node":17,"stamp":1}',
+                              # conflicting: robot1 waits at node 7 in this scenario
+                              '{"v":1,"kind":"target_found","robot":"robot1","node":12,"stamp":1}'],
         topics.MISSION_STATUS: ['{}', '{"v":1,"kind":"mission_status","state":"captured","step":1,'
                                       '"capture_time":1,"robots":["robot9"],"stamp":1}'],
     }
@@ -238,7 +240,7 @@ def test_bad_messages_rejected_and_change_nothing(team_factory):
         for needle in ('rejected message: edge_status: not valid JSON', "unknown robot 'robot9'",
                        'is not an edge of', 'says passable but it is known blocked',
                        'rejected message: robot_state', 'rejected message: target_found',
-                       'rejected message: mission_status'):
+                       'rejected message: mission_status', 'rejected target_found: robot1 is not at'):
             assert needle in log, (robot, needle)
         # a conflicting state (robot2 at node 5 at step 0) reaches robot1; robot2 ignores its own name
         assert ('rejected robot_state from robot2' in log) == (robot == 'robot1')

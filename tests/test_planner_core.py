@@ -126,6 +126,9 @@ def test_target_found_holds(topo, policy):
     c.tick(0.0)
     c.on_text('robot_state', state_text('robot2', 2, 0), 0.1)
     out = c.on_text('target_found', to_json(TargetFound(robot='robot2', node=5, stamp=1.0)), 0.2)
+    assert c.phase != Phase.HOLDING and 'not at or heading for node 5' in warns(out)[0]   # robot2 is at 2
+    c.on_text('robot_state', state_text('robot2', 2, 0, mode='moving', goal=5), 0.25)    # now heading for 5
+    out = c.on_text('target_found', to_json(TargetFound(robot='robot2', node=5, stamp=1.0)), 0.3)
     assert c.phase == Phase.HOLDING and states(out)[-1].mode == 'holding'
     assert not goals(c.on_odom(0.0, 4.0, 0.0, 0.3)) and not goals(c.tick(100.0))
 
@@ -202,6 +205,7 @@ BAD = {
     ],
     'target_found': [
         '{"v": 2}',
+        to_json(TargetFound(robot='robot2', node=17, stamp=1.0)),                                   # conflicting
         to_json(TargetFound(robot='robot9', node=7, stamp=1.0)),
         to_json(TargetFound(robot='robot2', node=99, stamp=1.0)),
     ],

@@ -91,6 +91,7 @@ class Teammate:
     step: int = -1                 # latest step reported
     node: int = -1                 # dense node at that step
     mode: str = 'idle'
+    goal: int = -1                 # dense goal of the latest report
     alive: bool = True
     heard: float = -math.inf       # wall time of the last valid message
     history: Dict[int, int] = field(default_factory=dict)   # step -> dense node
@@ -364,6 +365,7 @@ class PlannerCore:
         if not t.alive and msg.alive:
             out.append(Log('info', f'teammate {msg.robot} is back'))
         t.step, t.node, t.mode, t.alive, t.heard = msg.step, v, msg.mode, msg.alive, now
+        t.goal = self.topo.index(msg.goal)
         t.history[msg.step] = v
         if not msg.alive:
             out.append(Log('warn', f'teammate {msg.robot} reports alive=false: counted as gone'))
@@ -374,6 +376,16 @@ class PlannerCore:
     def on_target_found(self, msg: TargetFound, now: float) -> List[Command]:
         if self.phase in (Phase.HOLDING, Phase.DONE):
             return []
+        # the finder must be at (or heading for) the node it names, as far as we know
+        v = self.topo.index(msg.node)
+        if msg.robot == self.me:
+            where = {self.node, self.goal} if self.phase != Phase.INIT else {v}
+        else:
+            t = self.team[msg.robot]
+            where = {t.node, t.goal} if t.node >= 0 else {v}
+        if v not in where:
+            return self._reject(f'conflict_found:{msg.robot}', f'rejected target_found: {msg.robot} is not at or '
+                                f'heading for node {msg.node} (known: {sorted(self.nid(w) for w in where if w >= 0)})', now)
         return self._hold(now, f'target found by {msg.robot} at node {msg.node}')
 
     def on_mission_status(self, msg: MissionStatus, now: float) -> List[Command]:
