@@ -119,3 +119,16 @@ def test_bad_config_is_one_line_error(field, value):
     with pytest.raises(ValueError) as e:
         MilpPlanner(topo, MilpConfig(**{field: value}))
     assert 'MilpConfig' in str(e.value) and '\n' not in str(e.value)
+
+
+def test_frozen_episode_is_not_re_solved():
+    topo = path_map(n=5, start=3, prior={5: 1.0})
+    env = SearchEnv(topo, EnvConfig(batch_size=1))
+    obs = env.reset()
+    pl = MilpPlanner(topo, MilpConfig(horizon=3))
+    a1 = pl.act(obs, None)
+    a2 = pl.act(obs, None)          # same knowledge (what a finished episode looks like)
+    assert pl.stats.solves == 1 and np.array_equal(a1, a2)
+    obs, _, _, _ = env.step(a1)
+    pl.act(obs, None)
+    assert pl.stats.solves == 2

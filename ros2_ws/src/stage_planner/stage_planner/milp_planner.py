@@ -10,7 +10,9 @@ at a robot's node is always known, so the executed move is valid either way).
 
 If HiGHS returns no feasible solution within the time limit, the robot takes the greedy optimistic
 move (one step along an optimistic shortest path toward the highest-belief node); ``last_stats``
-counts how often that happened. Implements the ``policy.Policy`` protocol; it is slow (one MILP per
+counts how often that happened. A batch row whose knowledge (t, positions, statuses, belief) is
+unchanged since the previous call (a finished episode: the env freezes it) reuses the previous
+action instead of re-solving. Implements the ``policy.Policy`` protocol; it is slow (one MILP per
 episode per step): a baseline, not a runtime planner.
 """
 from __future__ import annotations
@@ -77,6 +79,7 @@ class MilpPlanner:
         self.prior = topo.vulnerable_prior().astype(np.float64)
         self.T = int(topo.scenario.horizon)
         self.stats = MilpStats()
+        self._last: Dict[int, tuple] = {}   # batch row -> (knowledge key, slots) of the previous call
         log.info('MilpPlanner config: %s', dataclasses.asdict(config))
 
     def plan_graph(self, status: np.ndarray) -> List[np.ndarray]:
@@ -99,6 +102,12 @@ class MilpPlanner:
             if bel.sum() <= 0 or steps_left <= 0:     # captured / finished: the env ignores the action
                 continue
             st = obs.status[b]
+            # a finished episode keeps its knowledge frozen (the env stops advancing it): do not re-solve
+            key = (int(obs.t[b]), obs.positions[b].tobytes(), st.tobytes(), bel.tobytes())
+            last = self._last.get(b)
+            if last is not None and last[0] == key:
+                out[b] = last[1]
+                continue
             w = np.where(st == UNKNOWN, self.prior, (st == PASSABLE).astype(np.float64))
             gam = transition_matrix(self.topo, w)
             dist = obs.dist_opt[b] if cfg.optimistic else obs.dist[b]
@@ -115,6 +124,7 @@ class MilpPlanner:
                 out[b] = greedy_optimistic_slots(obs, b)
             else:
                 out[b] = node_to_slot(obs, b, sol.first_nodes)
+            self._last[b] = (key, out[b].copy())
         return out
 
 
