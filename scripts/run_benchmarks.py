@@ -380,8 +380,10 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
         return 'STAGE has no results in this run yet, so no comparison can be made.'
     upd = [r.get('updates_run') for r in rows if r['method'] == 'stage' and r.get('updates_run') is not None]
     eps = [r.get('episodes_trained') for r in rows if r['method'] == 'stage' and r.get('episodes_trained')]
-    budget = (f'STAGE was trained for only {min(upd)}-{max(upd)} updates ({min(eps)}-{max(eps)} episodes) per '
-              f'policy in this run' if upd and eps else 'STAGE was trained with a small budget in this run')
+    def rng_(v):
+        return f'{min(v)}' if min(v) == max(v) else f'{min(v)}-{max(v)}'
+    budget = (f'STAGE was trained for only {rng_(upd)} updates ({rng_(eps)} episodes) per policy in this run'
+              if upd and eps else 'STAGE was trained with a small budget in this run')
     if not losses:
         return f'STAGE has the lowest mean capture time in every configuration run ({", ".join(wins)}).'
     return (f'STAGE is NOT the lowest in {len(losses)} of {len(losses) + len(wins)} configurations: '
@@ -392,7 +394,15 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
             'target prior is concentrated on a few rooms.')
 
 
-def write_report(cfg: BenchConfig, command: str, wall_s: float) -> None:
+def _invocations(cfg: BenchConfig) -> List[dict]:
+    ip = os.path.join(cfg.out, 'benchmarks_raw', 'invocations.jsonl')
+    if not os.path.isfile(ip):
+        return []
+    with open(ip) as f:
+        return [json.loads(ln) for ln in f if ln.strip()]
+
+
+def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: bool = False) -> None:
     rows = load_raw(cfg)
     if not rows:
         print('run_benchmarks: no raw results to report', file=sys.stderr)
@@ -407,9 +417,16 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float) -> None:
     sizes = sorted({r['team_size'] for r in agg})
     present = [m for m in METHODS if any(r['method'] == m for r in agg)]
     L = ['# Benchmarks: mean capture time vs team size (OFFICE, MUSEUM)', '']
-    if not cfg.is_full():
+    complete = all(any(a['map'] == m and a['team_size'] == N and a['method'] == meth
+                       and a['episodes_per_seed'] >= FULL['episodes']
+                       and (meth not in LEARNED or (a['seeds'] or 0) >= FULL['seeds']) for a in agg)
+                   for m in FULL['maps'] for N in FULL['team_sizes'] for meth in METHODS)
+    inv_cmds = _invocations(cfg)
+    overridden = any(('--train-minutes' in i['command'] or '--train-updates' in i['command']
+                      or '--smoke' in i['command']) for i in inv_cmds)
+    if not complete or overridden or not cfg.is_full():
         L += ['**REDUCED CONFIGURATION** (not the full 2 maps x team sizes 2-5 x 3 seeds x 1,000 episodes run '
-              'with the default training budget): see "Configuration" below for exactly what was run.', '']
+              'with the default training budget): see "Invocations" below for exactly what was run.', '']
     L += ['Mean capture time in moves (uncaptured episodes count T = %d) +- 95%% CI half-width (normal '
           'approximation, episodes pooled over seeds). Every method sees the same episodes (a prefix of '
           'the shared list when it ran fewer). Lower is better.' % cfg.horizon, '']
@@ -429,12 +446,22 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float) -> None:
             L.append(f'| {N} | ' + ' | '.join(cells) + ' |')
         L.append('')
     L += ['## Where STAGE is not the lowest', '', stage_sentence(agg, rows, cfg), '']
+    L += ['## Methods', '',
+          '- STAGE: `stage_planner.train.train` (counterfactual PG, bi-scale GAT), greedy policy; '
+          'structure-blind: the same trainer with `ablation=structure_blind` (vulnerable edges always '
+          'shown UNKNOWN, no mediators). Policies + model cards: `policies/<map>/<method>_n<N>_s<seed>.{pt,json}`.',
+          '- optimistic / conservative SP: `stage_planner.baselines` (greedy belief/(1+distance) goal '
+          'assignment, shortest path with unknown edges passable / blocked).',
+          '- MILP: `stage_planner.milp_planner.MilpPlanner`, the MESPP program of Asfora, Banfi & Campbell '
+          '(RA-L 2020) re-solved every step by HiGHS from the current belief and revealed graph, first move '
+          'executed. Objective: minimise sum_{t=1..h} gamma^(t-1) sum_v beta[v,t] (the no-capture mass; with '
+          'gamma = 1 this is the expected capture time truncated at the planning horizon h, i.e. maximise the '
+          'summed capture probability) + 0.02/N x (mean hop distance from the robots\' final nodes to the '
+          'remaining mass) as a tie-breaker; beta[v,t] >= (beta[.,t-1] Gamma)[v] - M[v,t] psi[v,t] with the '
+          'tight M = b0 Gamma^t; robots as integer arc flows on G_t (identical robots, no permutation '
+          'symmetry). No incumbent within the time limit -> greedy optimistic move (counted below).', '']
     milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
-    inv = []
-    ip = os.path.join(cfg.out, 'benchmarks_raw', 'invocations.jsonl')
-    if os.path.isfile(ip):
-        with open(ip) as f:
-            inv = [json.loads(ln) for ln in f if ln.strip()]
+    inv = inv_cmds
     learned = [r for r in rows if r['method'] in LEARNED]
     L += ['## Invocations that produced these results (resumable runs add up)', '']
     L += [f'- {i["started_utc"]} UTC: `{i["command"]}`' for i in inv] or ['- (no invocation log)']
@@ -442,6 +469,17 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float) -> None:
         L += ['', 'Training actually done per learned policy (updates / episodes / wall s): '
               + '; '.join(f'{r["map"]} N={r["team_size"]} {r["method"]} s{r["seed"]}: {r.get("updates_run")} / '
                           f'{r.get("episodes_trained")} / {float(r.get("train_wall_s") or 0):.0f}' for r in learned)]
+    if report_only:
+        L += ['', '## Compute and machine', '',
+              f'- compute: {cpu_s / 60:.1f} process wall-minutes summed over configurations (wall time of each '
+              f'configuration in `benchmarks.csv`, column seconds); machine: {mc["nproc"]} cores, '
+              f'{mc["cpu_model"]}, Python {mc["python"]} (shared with other work while it ran)',
+              f'- report written by `{command}`; per-configuration numbers (seed means, updates run, MILP '
+              'solve times and fallbacks): `benchmarks.csv`; figure: `benchmarks.png`; raw capture times and '
+              'the MILP config of each run: `benchmarks_raw/`', '']
+        with open(os.path.join(cfg.out, 'benchmarks.md'), 'w') as f:
+            f.write('\n'.join(L))
+        return
     L += ['', '## Configuration (of the invocation that wrote this report)', '',
           f'- command: `{command}`',
           f'- maps {cfg.maps}, team sizes {cfg.team_sizes}, seeds {cfg.seeds}, episodes: planners '
@@ -457,7 +495,7 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float) -> None:
              f'{np.mean([r["milp"]["mean_solve_s"] for r in milp]):.3f} s, '
              f'{sum(r["milp"]["time_limited"] for r in milp)} hit the time limit, '
              f'{sum(r["milp"]["fallbacks"] for r in milp)} greedy fallbacks' if milp else ''),
-          f'- compute: {cpu_s / 60:.1f} CPU-minutes summed over configurations (this invocation: wall '
+          f'- compute: {cpu_s / 60:.1f} process wall-minutes summed over configurations (this invocation: wall '
           f'{wall_s / 60:.1f} min, {cfg.jobs} job(s)); machine: {mc["nproc"]} cores, {mc["cpu_model"]}, '
           f'Python {mc["python"]} (shared with other work while it ran)',
           f'- per-configuration numbers (seed means, updates run, solve times): `benchmarks.csv`; '
@@ -496,7 +534,7 @@ def main(argv=None) -> int:
                     print(f'  done {futs[fu]}: {r["mean_capture_time"]:.3f} ({r["total_s"]:.0f} s)',
                           file=sys.stderr, flush=True)
             # a failing configuration raises here, with its traceback: that is a bug, not bad input
-    write_report(cfg, command, time.time() - t0)
+    write_report(cfg, command, time.time() - t0, report_only)
     print(f'run_benchmarks: wrote {os.path.join(cfg.out, "benchmarks.md")} (+ .csv, .png)', file=sys.stderr)
     return 0
 

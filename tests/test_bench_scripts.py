@@ -34,7 +34,7 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
     assert 'REDUCED CONFIGURATION' in md and 'nproc' not in md and 'cores' in md and '--smoke' in md
     for label in ('STAGE', 'optimistic SP', 'conservative SP', 'MILP'):
         assert label in md
-    raw = sorted(os.listdir(out / 'benchmarks_raw'))
+    raw = sorted(f for f in os.listdir(out / 'benchmarks_raw') if f.endswith('.json'))
     assert len(raw) == 5
     milp = json.loads((out / 'benchmarks_raw' / 'simple_case_n2_milp.json').read_text())
     assert milp['episodes'] == 10 and milp['milp']['solves'] > 0
@@ -104,3 +104,18 @@ def test_bench_speed_quick_run_writes_md_and_json(tmp_path):
     assert res['sim']['measured'] is True and res['sim']['real_time_factor'] > 1
     md = (tmp_path / 'speed.md').read_text()
     assert 'cores' in md and 'RTF' in md and '--quick' in md
+
+
+def test_report_only_marks_a_partial_table_reduced(tmp_path):
+    bench = _load('run_benchmarks')
+    raw = tmp_path / 'benchmarks_raw'
+    raw.mkdir()
+    row = {'map': 'office', 'team_size': 2, 'method': 'optimistic', 'seed': None, 'episodes': 1000,
+           'capture_times': [10, 30] * 500, 'capture_rate': 0.5, 'mean_capture_time': 20.0, 'total_s': 1.0}
+    (raw / 'office_n2_optimistic.json').write_text(json.dumps(row))
+    assert bench.main(['--report-only', '--out', str(tmp_path)]) == 0
+    md = (tmp_path / 'benchmarks.md').read_text()
+    assert 'REDUCED CONFIGURATION' in md and '20.00 +- 0.62' in md and 'not run' not in md.split('## office')[0]
+    assert 'STAGE has no results' in md
+    csv = (tmp_path / 'benchmarks.csv').read_text().splitlines()
+    assert csv[0].startswith('map,team_size,method') and csv[1].startswith('office,2,optimistic,20.0000')
