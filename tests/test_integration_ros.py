@@ -256,3 +256,16 @@ def test_bringup_wall_timeout_stops_everything(tmp_path, ros_env):
     assert res['state'] == 'wall_timeout' and res['exit'] == 1
     assert all(code is not None and code != -9 for code in res['exit_codes'].values()), res['exit_codes']
     assert time.monotonic() - t0 < 20
+
+
+def test_bringup_reused_out_dir_starts_a_new_mission(tmp_path, ros_env):
+    out = str(tmp_path / 'out')
+    cfg = BringupConfig(policy='baseline:optimistic', scenario=SCN['passable'], time_scale=20.0, out_dir=out,
+                        with_map_server=False)
+    for _ in range(2):
+        res = bringup.run(cfg, timeout=60.0, quiet=True, linger_s=0.2)
+        assert res['state'] == 'captured'
+        seq, recs = episode(out)
+        assert seq == pure_rollout(load_map('simple_case'), load_policy_spec('baseline:optimistic', None),
+                                   load_scenario(SCN['passable'], load_map('simple_case')), 0)
+        assert sum(1 for r in recs if r.get('event') == 'end') == 1

@@ -76,7 +76,7 @@ class SimNode(Node):
         self.log_file = None
         if cfg.out_dir:
             os.makedirs(cfg.out_dir, exist_ok=True)
-            self.log_file = open(os.path.join(cfg.out_dir, 'episode.jsonl'), 'a', encoding='utf-8')
+            self.log_file = open(os.path.join(cfg.out_dir, 'episode.jsonl'), 'w', encoding='utf-8')   # one episode
             if cfg.record_bag:
                 from .bag_writer import BagWriter
                 path = os.path.join(cfg.out_dir, 'bag')

@@ -109,6 +109,11 @@ def run(cfg: BringupConfig, timeout: float, quiet: bool = False, linger_s: float
     """Start the nodes, wait for the mission's end or ``timeout``; returns ``{'state', 'step', 'exit'}``."""
     os.makedirs(cfg.out_dir, exist_ok=True)
     specs = node_list(cfg)
+    # a new mission: planners must not resume from an earlier run's records in a reused --out
+    for s in specs:
+        stale = s.params.get('state_file')
+        if stale and os.path.isfile(stale):
+            os.remove(stale)
     result = {'state': 'running', 'step': None}
     done = threading.Event()
     lock = threading.Lock()
