@@ -401,3 +401,46 @@ def test_restart_keeps_reveals_made_while_down(topo, policy):
     new.tick(11.5)
     assert new.phase != Phase.INIT and new.kn.status[new.edge_row[(4, 5)]] == 2
     assert new.kn.status[new.edge_row[(3, 16)]] == 1          # from the record
+
+
+@pytest.mark.parametrize('map_name,motion,seed', [('simple_case', 'random_walk', 7), ('simple_case', 'random_walk', 3),
+                                                   ('office', 'random_walk', 2)])
+def test_planner_knowledge_equals_env_knowledge_every_step(map_name, motion, seed):
+    """Each planner rebuilds, from messages only, exactly the environment's team knowledge (status,
+    belief, mediators, positions) at every step it decides on -- so its observation is the env's."""
+    from topo_map.map_model import TargetMotion
+    base = load_map(map_name)
+    topo = dataclasses.replace(base, scenario=dataclasses.replace(base.scenario, target_motion=TargetMotion(motion)),
+                               _index={})
+    pol = BASELINES['optimistic']()
+    lb = Loopback(topo, pol, scenario_from_dict({'seed': seed}, topo), planner_cfg=CFG)
+    env_k = {}
+
+    def snap(k):
+        return (k.t[0], k.positions[0].copy(), k.status[0].copy(), k.belief[0].copy(), k.mediators[0].copy())
+    env_k[0] = snap(lb.sim.env.knowledge)
+    orig = lb.sim.env.step
+
+    def step(actions):
+        out = orig(actions)
+        env_k[int(lb.sim.env.knowledge.t[0])] = snap(lb.sim.env.knowledge)
+        return out
+    lb.sim.env.step = step
+    seen = []
+    for core in lb.cores.values():
+        kn = core.kn
+        orig_decide = kn.decide
+
+        def decide(nodes, t, me, _kn=kn, _orig=orig_decide):
+            slot = _orig(nodes, t, me)
+            seen.append(snap(_kn.tk.k))
+            return slot
+        kn.decide = decide
+    lb.run(900.0)
+    assert len(seen) >= 2 * 3 and lb.sim.state == 'captured'
+    for t, pos, st, bel, med in seen:
+        et, epos, est, ebel, emed = env_k[int(t)]
+        np.testing.assert_array_equal(pos, epos)
+        np.testing.assert_array_equal(st, est)
+        np.testing.assert_allclose(bel, ebel, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(med, emed)
