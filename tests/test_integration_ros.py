@@ -269,3 +269,20 @@ def test_bringup_reused_out_dir_starts_a_new_mission(tmp_path, ros_env):
         assert seq == pure_rollout(load_map('simple_case'), load_policy_spec('baseline:optimistic', None),
                                    load_scenario(SCN['passable'], load_map('simple_case')), 0)
         assert sum(1 for r in recs if r.get('event') == 'end') == 1
+
+
+def test_office_four_robots_equals_pure_env(tmp_path, ros_env):
+    """Team-size override through every node (map server, 4 planners, sim), statuses and target drawn
+    from the priors with the seed."""
+    from sim_bridge.sim_core import SimScenario
+    from topo_map.loader import ScenarioOverrides
+    out = str(tmp_path / 'out')
+    cfg = BringupConfig(map='office', num_robots=4, policy='baseline:optimistic', seed=3, time_scale=20.0,
+                        out_dir=out)
+    res = bringup.run(cfg, timeout=90.0, quiet=True, linger_s=0.2)
+    assert res['state'] in ('captured', 'timeout'), res
+    topo = load_map('office', ScenarioOverrides(num_robots=4))
+    with open(os.path.join(out, 'episode.jsonl')) as f:
+        recs = [json.loads(l) for l in f if l.strip()]
+    seq = [[r['robots'][n] for n in topo.robot_names] for r in recs if 'robots' in r]
+    assert seq == pure_rollout(topo, load_policy_spec('baseline:optimistic', topo), SimScenario(seed=3), 3)
