@@ -46,6 +46,8 @@ def run_one(variant: str, p: float, seed: int, args) -> dict:
         over['updates'] = args.updates
     if args.max_minutes:
         over['max_minutes'] = args.max_minutes
+    if args.train_eval_episodes:
+        over['eval_episodes'] = args.train_eval_episodes
     tc = TrainConfig.from_dict(over, tc)
     tc = (tc.apply_ablation() if variant != 'none' else tc).validate()
     topo = load_map('simple_case', ScenarioOverrides(passable_prob=p))
@@ -54,7 +56,8 @@ def run_one(variant: str, p: float, seed: int, args) -> dict:
     ev = evaluate(topo, res['trainer'].policy(), episodes=args.episodes, seed=50_000 + seed, batch=1000)
     return {'variant': variant, 'p': p, 'seed': seed, 'mean_capture_time': ev.mean_capture_time,
             'ci95': ev.ci95, 'episodes': ev.episodes, 'updates_run': res['updates_run'],
-            'episodes_trained': res['trainer'].episodes_done, 'train_wall_s': res['wall_time']}
+            'episodes_trained': res['trainer'].episodes_done, 'train_wall_s': res['wall_time'],
+            'command': ' '.join(['python'] + sys.argv)}
 
 
 def exact_optima() -> dict:
@@ -75,8 +78,19 @@ def cpu_model() -> str:
     return platform.processor() or 'unknown'
 
 
+def all_runs(work: str) -> list:
+    """Every cached run in ``work`` (several invocations may share it, e.g. one per variant subset)."""
+    out = []
+    for name in sorted(os.listdir(work)):
+        if name.endswith('.json'):
+            with open(os.path.join(work, name)) as f:
+                out.append(json.load(f))
+    return out
+
+
 def write_table(runs: list, opt: dict, args, wall: float) -> None:
     import numpy as np
+    runs = all_runs(args.work)
     agg = {}
     for r in runs:
         agg.setdefault((r['variant'], r['p']), []).append(r)
@@ -95,13 +109,15 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
     lines = ['# Table I reproduction: STAGE ablations on simple_case (mean capture time, lower is better)', '',
              f'Machine: {os.cpu_count()} CPUs, {cpu_model()}, {platform.platform()}; torch threads 1 per run; '
              f'shared with other jobs (run under `nice`).', '',
-             f'Command: `{" ".join(["python"] + sys.argv)}`', '',
+             'Command(s): ' + ', '.join(f'`{c}`' for c in sorted({r.get('command', '') for r in runs} or {''})), '',
              f'Protocol (ours, reduced): {args.seeds} training seed(s) per cell, training config '
              f'`{os.path.relpath(args.config, REPO)}`' + (f' with updates={args.updates}' if args.updates else '')
              + (f', max_minutes={args.max_minutes}' if args.max_minutes else '')
+             + (f', eval_episodes={args.train_eval_episodes}' if args.train_eval_episodes else '')
              + f'; each trained greedy policy evaluated over {args.episodes} episodes (uncaptured counts T = 20). '
              'Paper: 10 training runs x 1,000 searches. Exact optimum: `stage_planner.exact` (full-information DP over team knowledge).',
-             '', f'Total wall time of this run: {wall / 60:.1f} min for {len(runs)} training runs.', '',
+             '', f'Training runs in the table: {len(runs)}; sum of their training wall times '
+             f'{sum(r["train_wall_s"] for r in runs) / 60:.1f} min (this invocation: {wall / 60:.1f} min).', '',
              '| Variant | p = 0.3 ours | paper | p = 0.5 ours | paper | p = 0.7 ours | paper |',
              '|---|---|---|---|---|---|---|']
     for v in PAPER:
@@ -129,6 +145,8 @@ def main(argv=None) -> int:
     ap.add_argument('--updates', type=int, default=None, help='override TrainConfig.updates')
     ap.add_argument('--max-minutes', type=float, default=None, help='override TrainConfig.max_minutes')
     ap.add_argument('--episodes', type=int, default=2000, help='evaluation episodes per trained policy')
+    ap.add_argument('--train-eval-episodes', type=int, default=None,
+                    help='override TrainConfig.eval_episodes (periodic greedy checks during training)')
     ap.add_argument('--variants', default=','.join(PAPER))
     ap.add_argument('--config', default=CONFIG)
     ap.add_argument('--work', default=os.path.join(REPO, 'results', 'table1_runs'))
