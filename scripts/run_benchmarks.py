@@ -337,7 +337,7 @@ def write_png(agg: List[dict], path: str) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    maps = sorted({r['map'] for r in agg})
+    maps = sorted({r['map'] for r in agg}, key=lambda m: (FULL['maps'].index(m) if m in FULL['maps'] else 9, m))
     fig, axes = plt.subplots(1, len(maps), figsize=(5.2 * len(maps), 3.8), squeeze=False)
     for ax, m in zip(axes[0], maps):
         for k, method in enumerate(METHODS):
@@ -346,7 +346,7 @@ def write_png(agg: List[dict], path: str) -> None:
                 continue
             x = np.array([r['team_size'] for r in rs]) + (k - 2) * 0.06   # small dodge: bars stay readable
             ax.errorbar(x, [r['mean_capture_time'] for r in rs], yerr=[r['ci95'] for r in rs], marker='o',
-                        ms=4, capsize=3, label=LABEL[method])
+                        ms=4, capsize=3, color=f'C{k}', label=LABEL[method])   # fixed colour per method
         ax.set_title(m.upper())
         ax.set_xlabel('team size N')
         ax.set_ylabel('mean capture time (moves, T if uncaptured)')
@@ -404,16 +404,13 @@ def _invocations(cfg: BenchConfig) -> List[dict]:
 
 def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: bool = False) -> None:
     rows = load_raw(cfg)
-    if not rows:
-        print('run_benchmarks: no raw results to report', file=sys.stderr)
-        return
     agg = aggregate(rows)
     os.makedirs(cfg.out, exist_ok=True)
     write_csv(agg, os.path.join(cfg.out, 'benchmarks.csv'))
     write_png(agg, os.path.join(cfg.out, 'benchmarks.png'))
     mc = machine()
     cpu_s = sum(r['total_s'] for r in rows)
-    maps = sorted({r['map'] for r in agg})
+    maps = sorted({r['map'] for r in agg}, key=lambda m: (FULL['maps'].index(m) if m in FULL['maps'] else 9, m))
     sizes = sorted({r['team_size'] for r in agg})
     present = [m for m in METHODS if any(r['method'] == m for r in agg)]
     L = ['# Benchmarks: mean capture time vs team size (OFFICE, MUSEUM)', '']
@@ -534,6 +531,10 @@ def main(argv=None) -> int:
                     print(f'  done {futs[fu]}: {r["mean_capture_time"]:.3f} ({r["total_s"]:.0f} s)',
                           file=sys.stderr, flush=True)
             # a failing configuration raises here, with its traceback: that is a bug, not bad input
+    if not load_raw(cfg):
+        print(f'run_benchmarks.py: error: no results in {os.path.join(cfg.out, "benchmarks_raw")} to report',
+              file=sys.stderr)
+        return 1
     write_report(cfg, command, time.time() - t0, report_only)
     print(f'run_benchmarks: wrote {os.path.join(cfg.out, "benchmarks.md")} (+ .csv, .png)', file=sys.stderr)
     return 0
