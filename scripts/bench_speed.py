@@ -174,13 +174,36 @@ def time_to_quality(cards_glob: str) -> List[dict]:
         best = min(r['mean_capture_time'] for r in curve)
         ref = opt if opt else best
         hit = next((r for r in curve if r['mean_capture_time'] <= 1.05 * ref), None)
-        out.append({'card': os.path.relpath(p, REPO), 'reference': 'exact optimum' if opt else 'best on curve',
+        out.append({'card': os.path.relpath(p, REPO) if p.startswith(REPO) else p,
+                    'curve': [{k: r[k] for k in ('update', 'episodes', 'mean_capture_time', 'wall_s')} for r in curve],
+                    'reference': 'exact optimum' if opt else 'best on curve',
                     'reference_value': ref, 'best_on_curve': best,
                     'wall_s_to_within_5pct': hit['wall_s'] if hit else None,
                     'episodes_to_within_5pct': hit['episodes'] if hit else None,
                     'total_wall_s': card.get('wall_time_s'),
                     'threads': ((card.get('train_config') or {}).get('threads'))})
     return out
+
+
+def train_to_quality(minutes: float, out_dir: str) -> dict:
+    """Train STAGE on simple_case for ``minutes`` (default TrainConfig otherwise, 1 thread) and read the
+    time-to-quality off its greedy curve against the exact optimum (stationary target)."""
+    from topo_map.loader import load_map
+    from stage_planner.checkpoint import save_policy
+    from stage_planner.exact import ExactPlanner
+    from stage_planner.train import train
+    from stage_planner.train_config import TrainConfig
+    topo = load_map('simple_case')
+    opt = ExactPlanner(topo).optimal_mean_capture_time()
+    cfg = TrainConfig(map='simple_case', max_minutes=minutes, updates=100_000, eval_every=5,
+                      eval_episodes=200).validate()
+    res = train(cfg, topo, progress=False, log=lambda s: None)
+    import tempfile   # the policy itself is not a deliverable: its curve goes into speed.json
+    path = os.path.join(tempfile.mkdtemp(prefix='bench_speed_'), 'simple_case_stage.pt')
+    save_policy(path, res['trainer'].actor, topo, cfg, wall_time_s=res['wall_time'],
+                eval_result={'exact_optimum': opt}, curve=res['curve'],
+                extra={'updates_run': res['updates_run'], 'trained_by': 'scripts/bench_speed.py'})
+    return {'card': path, 'minutes': minutes, 'updates_run': res['updates_run'], 'exact_optimum': opt}
 
 
 # --------------------------------------------------------------------------- (b) latency
@@ -331,6 +354,10 @@ def main(argv=None) -> int:
     ap.add_argument('--sizes', type=int, nargs='+', default=[17, 70, 500, 2000])
     ap.add_argument('--threads', type=int, nargs='+', default=[1, 2])
     ap.add_argument('--cards', default=os.path.join(REPO, 'policies', '**', '*.json'), help='glob for model cards')
+    ap.add_argument('--train-minutes', type=float, default=0.0,
+                    help='also train STAGE on simple_case this long and measure time-to-quality (0: read cards)')
+    ap.add_argument('--only', nargs='+', choices=['throughput', 'latency', 'sim'],
+                    help='run only these parts (the others are kept from an existing speed.json)')
     ap.add_argument('--quick', action='store_true', help='tiny run (tests): B=16, 5 steps, sizes 17 70, 5 reps')
     ap.error = lambda msg: (_ for _ in ()).throw(UsageError(msg))
     try:
@@ -339,6 +366,8 @@ def main(argv=None) -> int:
             a.batch, a.steps, a.sizes, a.reps, a.threads = 16, 5, [17, 70], 5, [1]
         elif a.reps < 50:
             raise UsageError(f'--reps must be >= 50 for a p99, got {a.reps}')
+        if a.train_minutes < 0:
+            raise UsageError(f'--train-minutes must be >= 0, got {a.train_minutes}')
         if a.batch < 1 or a.steps < 1 or a.reps < 1 or any(n < 4 for n in a.sizes) or any(t < 1 for t in a.threads):
             raise UsageError('--batch, --steps, --reps, --threads must be >= 1 and --sizes >= 4')
         if not os.path.isdir(a.out):
@@ -349,23 +378,44 @@ def main(argv=None) -> int:
     import torch
     command = 'python scripts/bench_speed.py ' + ' '.join(shlex.quote(x) for x in (sys.argv[1:] if argv is None else argv))
     res = {'command': command, 'machine': machine(), 'cards_glob': os.path.relpath(a.cards, REPO)}
+    parts = set(a.only or ['throughput', 'latency', 'sim'])
+    old_json = os.path.join(a.out, 'speed.json')
+    if a.only and os.path.isfile(old_json):
+        with open(old_json) as f:
+            prev = json.load(f)
+        for k in ('throughput', 'time_to_quality', 'latency', 'sim'):
+            if k in prev:
+                res[k] = prev[k]
+        res['command'] = prev.get('command', '') + ' ; then ' + command
+        res['machine_previous_parts'] = prev.get('machine')
     torch.set_num_threads(1)
-    res['throughput'] = []
-    for m in ('simple_case', 'office'):
-        for wa in (False, True):
-            r = throughput(m, a.batch, a.steps, wa)
-            print(f'throughput {m} actor={wa}: {r["steps_per_s"]:.0f} steps/s', file=sys.stderr, flush=True)
-            res['throughput'].append(r)
-    res['time_to_quality'] = time_to_quality(a.cards)
-    res['latency'] = []
-    for n in a.sizes:
-        for th in a.threads:
-            r = latency(n, th, a.reps)
-            print(f'latency n={n} threads={th}: total median {r["total"]["median_ms"]:.1f} ms', file=sys.stderr, flush=True)
-            res['latency'].append(r)
-    torch.set_num_threads(1)
-    res['sim'] = sim_rtf(episodes=1 if a.quick else 3)
-    print(f'sim: {res["sim"].get("real_time_factor", res["sim"].get("reason"))}', file=sys.stderr)
+    if 'throughput' in parts:
+        res['throughput'] = []
+        for m in ('simple_case', 'office'):
+            for wa in (False, True):
+                r = throughput(m, a.batch, a.steps, wa)
+                print(f'throughput {m} actor={wa}: {r["steps_per_s"]:.0f} steps/s', file=sys.stderr, flush=True)
+                res['throughput'].append(r)
+        if a.train_minutes:
+            tq = train_to_quality(a.train_minutes, a.out)
+            print(f'trained simple_case for {a.train_minutes} min: {tq["updates_run"]} updates', file=sys.stderr)
+            res['time_to_quality'] = time_to_quality(tq['card'][:-3] + '.json')
+        else:
+            res['time_to_quality'] = time_to_quality(a.cards)
+    if 'latency' in parts:
+        res['latency'] = []
+        for n in a.sizes:
+            for th in a.threads:
+                r = latency(n, th, a.reps)
+                print(f'latency n={n} threads={th}: total median {r["total"]["median_ms"]:.1f} ms', file=sys.stderr,
+                      flush=True)
+                res['latency'].append(r)
+        torch.set_num_threads(1)
+    if 'sim' in parts:
+        res['sim'] = sim_rtf(episodes=1 if a.quick else 3)
+        print(f'sim: {res["sim"].get("real_time_factor", res["sim"].get("reason"))}', file=sys.stderr)
+    for k, v in (('throughput', []), ('time_to_quality', []), ('latency', []), ('sim', {'measured': False, 'reason': 'not run'})):
+        res.setdefault(k, v)
     with open(os.path.join(a.out, 'speed.json'), 'w') as f:
         json.dump(res, f, indent=1, default=float)
     write_md(res, os.path.join(a.out, 'speed.md'))
