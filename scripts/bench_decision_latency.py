@@ -82,7 +82,7 @@ def bench_pure(a, topo) -> dict:
 def bench_dds(a, topo) -> dict:
     from stage_planner import bringup
     from stage_planner.nodes_spec import BringupConfig
-    lat, states = [], []
+    lat, cpu, states = [], [], []
     root = a.out or tempfile.mkdtemp(prefix='bench_latency_')
     policy = a.policy
     if policy == 'actor:random':      # the planner nodes load checkpoints: save the random actor as one
@@ -99,10 +99,14 @@ def bench_dds(a, topo) -> dict:
         states.append(res['state'])
         for f in glob.glob(os.path.join(out, 'logs', '*stage_planner.log')):
             for line in open(f, encoding='utf-8'):
-                m = re.search(r'decision latency ([0-9.]+) ms', line)
+                m = re.search(r'decision latency ([0-9.]+) ms .*cpu ([0-9.]+) ms', line)
                 if m:
                     lat.append(float(m.group(1)))
-    return {'latencies': lat, 'episodes': a.episodes, 'mission_states': {s: states.count(s) for s in set(states)},
+                    cpu.append(float(m.group(2)))
+    c = np.asarray(cpu)
+    return {'latencies': lat, 'episodes': a.episodes,
+            'cpu_median_ms': round(float(np.median(c)), 3) if len(c) else None,
+            'cpu_p99_ms': round(float(np.percentile(c, 99)), 3) if len(c) else None, 'mission_states': {s: states.count(s) for s in set(states)},
             'out': root}
 
 

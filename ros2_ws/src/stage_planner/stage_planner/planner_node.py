@@ -162,7 +162,7 @@ class PlannerNode(Node):
         self._run(self.core.on_probe_text(msg.data, time.time()))
 
     def _on_odom(self, msg: Odometry) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         yaw = yaw_from_quaternion(q.z, q.w, q.x, q.y)
         cmds = self.core.on_odom(float(p.x), float(p.y), yaw, time.time())
@@ -173,7 +173,8 @@ class PlannerNode(Node):
             # state file come after the goal)
             ms = (self._goal_sent_at - t0) * 1e3
             self.decision_ms.append(ms)
-            self.get_logger().info(f'decision latency {ms:.2f} ms (odometry -> goal_pose)')
+            cpu = (self._goal_cpu_at - c0) * 1e3      # wall minus cpu = time preempted by other processes
+            self.get_logger().info(f'decision latency {ms:.2f} ms (odometry -> goal_pose; cpu {cpu:.2f} ms)')
 
     def _on_timer(self) -> None:
         self._run(self.core.tick(time.time()))
@@ -187,7 +188,7 @@ class PlannerNode(Node):
         for c in cmds:
             if isinstance(c, SendGoal):
                 self.backend.send(c.goal)
-                self._goal_sent_at = time.perf_counter()
+                self._goal_sent_at, self._goal_cpu_at = time.perf_counter(), time.thread_time()
                 log.info(f'step {c.goal.step}: goal node {c.goal.node_id} ({c.goal.x:.2f}, {c.goal.y:.2f}, '
                          f'yaw {c.goal.yaw:.2f})')
             elif isinstance(c, Publish):
