@@ -11,7 +11,7 @@ import sys
 from typing import List, Optional
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from stage_msgs_py.node_runner import run_node
 from rclpy.node import Node
 
 from stage_msgs_py.ros import make_subscription
@@ -31,21 +31,8 @@ class MissionWatch(Node):
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    rclpy.init(args=list(sys.argv if argv is None else argv))
-    node = MissionWatch()
-    ex = SingleThreadedExecutor()
-    ex.add_node(node)
-    try:
-        while rclpy.ok() and node.final is None:
-            ex.spin_once(timeout_sec=0.2)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0 if node.final is not None else 1
-
+    return run_node('mission-watch', MissionWatch, argv=argv, until=lambda n: n.final is not None,
+                    exit_code=lambda n: 0 if n.final is not None else 1)
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -25,7 +25,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from stage_msgs_py.node_runner import run_node
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -187,37 +187,15 @@ class SimNode(Node):
             self.bag.close()
 
 
-def _fail(msg: str) -> int:
-    print(f'sim-bridge: {msg}', file=sys.stderr, flush=True)
-    return 2
+def _build() -> 'SimNode':
+    node = SimNode()
+    node.start()
+    return node
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    argv = list(sys.argv if argv is None else argv)
-    try:
-        rclpy.init(args=argv)
-    except Exception as e:  # noqa: BLE001
-        return _fail(f'bad ROS arguments: {str(e).splitlines()[0] if str(e) else type(e).__name__}')
-    node = executor = None
-    code = 0
-    try:
-        node = SimNode()
-        node.start()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except ScenarioError as e:
-        code = _fail(str(e))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            if executor is not None:
-                executor.shutdown()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('sim-bridge', _build, errors=(ScenarioError,), argv=argv,
+                    before_destroy=lambda node, _ex: node.close())
 
 
 if __name__ == '__main__':

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import sys
 import time
 from typing import List, Optional
@@ -25,7 +24,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from stage_msgs_py.node_runner import run_node
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -242,45 +241,24 @@ class PlannerNode(Node):
             pass
 
 
-def _fail(msg: str) -> int:
-    print(f'stage-planner: {msg}', file=sys.stderr, flush=True)
-    return 2
+def _build() -> 'PlannerNode':
+    node = PlannerNode()
+    node.start()
+    return node
+
+
+def _last_words(node: 'PlannerNode', executor) -> None:
+    if hasattr(node, 'core'):
+        node.shutdown()
+        if rclpy.ok():
+            for _ in range(3):        # let the last messages go out
+                executor.spin_once(timeout_sec=0.05)
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    argv = list(sys.argv if argv is None else argv)
-    try:
-        rclpy.init(args=argv)
-    except Exception as e:  # noqa: BLE001 -- e.g. a malformed --ros-args or params file
-        return _fail(f'bad ROS arguments: {str(e).splitlines()[0] if str(e) else type(e).__name__}')
-    node = None
-    code = 0
-    executor = None
-    stop = []
-    signal.signal(signal.SIGINT, lambda *_: stop.append(True))   # leave the loop, context still valid
-    try:
-        node = PlannerNode()
-        node.start()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not stop:
-            executor.spin_once(timeout_sec=0.1)
-    except ConfigError as e:
-        code = _fail(str(e))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            if hasattr(node, 'core'):
-                node.shutdown()
-                if executor is not None and rclpy.ok():
-                    for _ in range(3):        # let the last messages go out
-                        executor.spin_once(timeout_sec=0.05)
-            if executor is not None:
-                executor.shutdown()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    # SIGINT only ends the loop: the final alive=false RobotState still goes out on a valid context
+    return run_node('stage-planner', _build, errors=(ConfigError,), argv=argv, graceful_sigint=True,
+                    before_destroy=_last_words)
 
 
 if __name__ == '__main__':

@@ -24,7 +24,7 @@ from typing import List, Optional
 import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from stage_msgs_py.node_runner import run_node
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import ColorRGBA, String
@@ -182,42 +182,22 @@ class MapServer(Node):
         self.published += 1
 
 
-def _fail(msg: str) -> int:
-    print(f'topo-map-server: {msg}', file=sys.stderr, flush=True)
-    return 2
+def _build() -> 'MapServer':
+    node = MapServer()
+    topo = node.load()                  # before any log line: a bad map prints exactly one line
+    node.get_logger().info(f'config: {node.cfg}')
+    node.serve(topo)
+    node.get_logger().info(f'serving map {topo.name!r} ({topo.num_nodes} nodes, {len(topo.edges)} edges, '
+                           f'{len(topo.vulnerable)} vulnerable) from {topo.source} on {topics.MAP}; '
+                           f'markers on {topics.MARKERS} at {node.cfg.publish_rate_hz} Hz, frame {topo.frame_id!r}')
+    return node
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    argv = list(sys.argv if argv is None else argv)
     defaults = default_params_file()
     # the shipped YAML first: any --params-file / -p given by the user comes later and wins
-    init_args = argv[:1] + (['--ros-args', '--params-file', defaults] if defaults else []) + argv[1:]
-    try:
-        rclpy.init(args=init_args)
-    except Exception as e:  # noqa: BLE001 -- e.g. a malformed --ros-args or params file
-        return _fail(f'bad ROS arguments: {str(e).splitlines()[0] if str(e) else type(e).__name__}')
-    node = None
-    code = 0
-    try:
-        node = MapServer()
-        topo = node.load()                  # before any log line: a bad map prints exactly one line
-        node.get_logger().info(f'config: {node.cfg}')
-        node.serve(topo)
-        node.get_logger().info(f'serving map {topo.name!r} ({topo.num_nodes} nodes, {len(topo.edges)} edges, '
-                               f'{len(topo.vulnerable)} vulnerable) from {topo.source} on {topics.MAP}; '
-                               f'markers on {topics.MARKERS} at {node.cfg.publish_rate_hz} Hz, frame {topo.frame_id!r}')
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (ConfigError, MapError) as e:
-        code = _fail(str(e))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('topo-map-server', _build, errors=(ConfigError, MapError), argv=argv,
+                    extra_args=['--ros-args', '--params-file', defaults] if defaults else [])
 
 
 if __name__ == '__main__':
