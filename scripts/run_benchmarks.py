@@ -402,6 +402,33 @@ def _invocations(cfg: BenchConfig) -> List[dict]:
         return [json.loads(ln) for ln in f if ln.strip()]
 
 
+def prefix_tables(rows: List[dict], maps, sizes, present) -> List[str]:
+    """Every method on the first K episodes of the shared list, K = the fewest any method ran for that
+    (map, N) (learned methods: seed 0): a paired comparison on identical episodes."""
+    from stage_planner.stats import mean_ci95
+    L = ['## Same episodes for every method (first K episodes of the shared list)', '',
+         'K = the fewest episodes any method ran for that map and team size (learned: seed 0). Same '
+         'edge statuses, target starts and target-motion draws for every method.', '']
+    for m in maps:
+        L += [f'### {m}', '', '| N | K | ' + ' | '.join(LABEL[x] for x in present) + ' |',
+              '|---|---|' + '---|' * len(present)]
+        for N in sizes:
+            rs = {r['method']: r for r in rows if r['map'] == m and r['team_size'] == N and r['seed'] in (None, 0)}
+            if not rs:
+                continue
+            K = min(len(r['capture_times']) for r in rs.values())
+            cells = []
+            for meth in present:
+                if meth not in rs:
+                    cells.append('not run')
+                    continue
+                mean, half = mean_ci95(rs[meth]['capture_times'][:K])
+                cells.append(f'{mean:.2f} +- {half:.2f}')
+            L.append(f'| {N} | {K} | ' + ' | '.join(cells) + ' |')
+        L.append('')
+    return L
+
+
 def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: bool = False) -> None:
     rows = load_raw(cfg)
     agg = aggregate(rows)
@@ -442,6 +469,7 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
                              + (f', {r["seeds"]} seeds' if r['seeds'] else '') + ')')
             L.append(f'| {N} | ' + ' | '.join(cells) + ' |')
         L.append('')
+    L += prefix_tables(rows, maps, sizes, present)
     L += ['## Where STAGE is not the lowest', '', stage_sentence(agg, rows, cfg), '']
     L += ['## Methods', '',
           '- STAGE: `stage_planner.train.train` (counterfactual PG, bi-scale GAT), greedy policy; '
