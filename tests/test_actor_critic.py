@@ -202,3 +202,31 @@ def test_trainer_actor_loss_follows_advantage():
     logp = masked_log_probs(logits, mask)
     actor_loss(logp, torch.tensor([[1]]), mask, torch.tensor([[1.0]]), beta=0.0).backward()
     assert logits.grad[0, 0, 1] < 0 < logits.grad[0, 0, 0]   # descent raises the chosen slot
+
+
+def test_belief_distance_features_small_and_large_paths_agree():
+    """The vectorised (n <= 256) and per-episode (large n) paths compute the same features."""
+    from topo_map.loader import ScenarioOverrides, load_map
+    from stage_planner.env import EnvConfig, SearchEnv
+    from stage_planner import learned_policy as lp
+    topo = load_map('simple_case', ScenarioOverrides(passable_prob=0.5))
+    env = SearchEnv(topo, EnvConfig(batch_size=16, seed=3))
+    obs = env.reset()
+    rng = np.random.default_rng(0)
+    from stage_planner.policy import RandomPolicy
+    for _ in range(3):
+        obs, _, _, _ = env.step(RandomPolicy().act(obs, rng))
+    small = lp.belief_distance_features(obs)
+    # reference: the per-episode support-column computation used for large maps
+    B, n = obs.belief.shape
+    ref = np.empty_like(small)
+    for k in range(B):
+        supp = np.flatnonzero(obs.belief[k] > 0)
+        d = np.minimum(obs.dist[k][:, supp], n)
+        do = np.minimum(obs.dist_opt[k][:, supp], n)
+        ref[k, :, 0] = d @ obs.belief[k, supp] / n
+        ref[k, :, 1] = do @ obs.belief[k, supp] / n
+        ref[k, :, 2] = do.min(axis=1) / n if len(supp) else 1.0
+    assert np.allclose(small, ref, atol=1e-6)
+    assert small.shape == (16, topo.num_nodes, lp.EXTRA_TEAM)
+    assert ((small >= 0) & (small <= 1)).all()

@@ -39,6 +39,13 @@ def belief_distance_features(obs: Obs) -> np.ndarray:
     B, n = obs.belief.shape
     b = obs.belief.astype(np.float64)
     out = np.empty((B, n, EXTRA_TEAM), np.float32)
+    if n <= 256:   # small maps: one vectorised pass over the whole batch
+        d = np.minimum(obs.dist, float(n))
+        do = np.minimum(obs.dist_opt, float(n))
+        out[..., 0] = np.einsum('bvu,bu->bv', d, b) / n
+        out[..., 1] = np.einsum('bvu,bu->bv', do, b) / n
+        out[..., 2] = np.where(b[:, None, :] > 0, do, float(n)).min(axis=2) / n
+        return out
     for k in range(B):
         supp = np.flatnonzero(b[k] > 0)
         if len(supp) == 0:
