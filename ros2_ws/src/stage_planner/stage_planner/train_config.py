@@ -32,9 +32,9 @@ class TrainConfig:
     passable_prob: Optional[float] = None  # override every vulnerable edge's prior (None: map's)
     seed: int = 0                     # seeds torch, the env and the evaluation
     # ---- budget
-    updates: int = 400                # actor/critic update rounds (one rollout batch each)
+    updates: int = 300                # actor/critic update rounds (one rollout batch each)
     batch_episodes: int = 64          # B: episodes rolled out together per update
-    max_minutes: float = 4.5          # stop early (keeping the best checkpoint) after this wall time
+    max_minutes: float = 10.0         # stop early (keeping the best checkpoint) after this wall time
     threads: int = 1                  # torch intra-op threads (1: the 2 cores are shared; 2 when alone)
     # ---- optimisation
     lr_actor: float = 1e-3            # alpha_a: actor head + time embedding
@@ -47,21 +47,21 @@ class TrainConfig:
     info_reward: bool = True          # False: lambda_info treated as 0
     # ---- critic (Eq. 9)
     critic_steps: int = 2             # critic gradient steps per update (each on the full batch)
-    td_lambda: float = 0.0            # 0: one-step TD (Eq. 9, SARSA next action); >0: TD(lambda) target
+    td_lambda: float = 0.8            # 0: one-step TD (Eq. 9, SARSA next action); >0: TD(lambda) target (faster value propagation)
     target_tau: float = 0.1           # Polyak rate of the target critic used in the TD target
     critic_warmup: int = 5            # updates at the start that train the critic only
     # ---- actor (Eqs. 10-13)
     counterfactual: bool = True       # Eq. 10 baseline; False: A = Q_tot(s, a) (no baseline)
     entropy_reg: bool = True          # Eq. 13 term -beta log pi; False: beta = 0
-    beta_start: float = 0.05          # entropy coefficient at update 0
-    beta_end: float = 0.002           # entropy coefficient after the anneal
+    beta_start: float = 0.5           # entropy coefficient at update 0 (advantages are standardised)
+    beta_end: float = 0.02            # entropy coefficient after the anneal
     entropy_anneal: bool = True       # linear anneal beta_start -> beta_end; False: beta_start always
-    anneal_fraction: float = 0.7      # fraction of the updates over which beta is annealed
+    anneal_fraction: float = 0.9      # fraction of the updates over which beta is annealed
     entropy_estimator: str = 'eq13'   # 'eq13': sampled (A - beta log pi) grad log pi; 'analytic': A grad log pi + beta grad H
     normalize_adv: bool = True        # standardise advantages over the batch
     # ---- model
     hidden: int = 32                  # node embedding width H
-    heads: int = 4                    # attention heads
+    heads: int = 2                    # attention heads (2: half the attention cost of 4, same result on simple_case)
     k_hops: int = 2                   # local GAT layers
     time_dim: int = 16                # psi(t) width
     head_hidden: int = 64             # actor logit MLP width (critic uses 2x)
