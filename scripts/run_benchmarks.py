@@ -384,13 +384,28 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
         return f'{min(v)}' if min(v) == max(v) else f'{min(v)}-{max(v)}'
     budget = (f'STAGE was trained for only {rng_(upd)} updates ({rng_(eps)} episodes) per policy in this run'
               if upd and eps else 'STAGE was trained with a small budget in this run')
+    untrained = []
+    for r in rows:
+        if r['method'] in LEARNED and r.get('policy'):
+            try:
+                with open(os.path.join(REPO, r['policy'][:-3] + '.json')) as f:
+                    curve = json.load(f).get('curve') or []
+            except (OSError, ValueError):
+                continue
+            if curve and min(curve, key=lambda c: (c['mean_capture_time'], c['update']))['update'] == 0:
+                untrained.append(f'{r["map"]} N={r["team_size"]} {r["method"]}')
+    extra = ''
+    if untrained:
+        extra = ('; the kept (best greedy) checkpoint is the untrained initial one for '
+                   + ', '.join(untrained) + ' (so STAGE and the structure-blind baseline, which start from the '
+                   'same seeded weights, can coincide exactly)')
     if not losses:
         return f'STAGE has the lowest mean capture time in every configuration run ({", ".join(wins)}).'
     return (f'STAGE is NOT the lowest in {len(losses)} of {len(losses) + len(wins)} configurations: '
             + '; '.join(losses) + f'. Why: {budget}, far below the budget a converged policy on a 60-70 node '
             'map needs (the greedy training curves in the model cards under policies/ are still falling or '
-            'flat at a poor value), so these numbers measure an under-trained policy, not the method; the '
-            'shortest-path planners and the MILP need no training and are strong on these maps because the '
+            'flat at a poor value), so these numbers measure an under-trained policy, not the method'
+            + extra + '; the shortest-path planners and the MILP need no training and are strong on these maps because the '
             'target prior is concentrated on a few rooms.')
 
 
