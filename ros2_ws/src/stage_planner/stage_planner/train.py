@@ -332,7 +332,11 @@ def write_curve(curve: List[dict], base: str, title: str, optimum: Optional[floa
 
 
 def exact_optimum(topo) -> Optional[float]:
-    """Exact optimal mean capture time (``stage_planner.exact.ExactPlanner``); None if intractable."""
+    """Exact optimal mean capture time (``stage_planner.exact.ExactPlanner``); None if intractable.
+
+    Only tried on small maps (<= 40 nodes): on OFFICE/MUSEUM the DP would run for minutes first."""
+    if topo.num_nodes > 40:
+        return None
     try:
         from .exact import ExactPlanner
         return float(ExactPlanner(topo).optimal_mean_capture_time())
