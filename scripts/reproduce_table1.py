@@ -127,8 +127,20 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
             ours = (f'{np.mean(ms):.3f}' + (f' ± {np.std(ms):.3f}' if len(ms) > 1 else '')) if ms else 'not run'
             cells += [ours, f'{PAPER[v][j]:.3f}']
         lines.append(f'| {LABEL[v]} | ' + ' | '.join(cells) + ' |')
-    lines.append('| Exact optimum | ' + ' | '.join(f'{opt[p]:.3f} | ' for p in PS) + '')
-    lines[-1] = '| Exact optimum | ' + ' | '.join(f'{opt[p]:.3f} | –' for p in PS) + ' |'
+    cards = []
+    for p in PS:
+        cp = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'policies', 'simple_case',
+                          f'p{int(round(p * 10)):02d}.json')
+        try:
+            with open(cp) as f:
+                cards.append(json.load(f)['eval'])
+        except (OSError, ValueError, KeyError):
+            cards.append(None)
+    if any(cards):
+        lines.append('| STAGE, full budget (committed policies/simple_case/pXX.pt, 10,000 episodes) | '
+                     + ' | '.join((f'{c["mean_capture_time"]:.3f}' if c else 'n/a') + f' | {PAPER["none"][j]:.3f}'
+                                  for j, c in enumerate(cards)) + ' |')
+    lines.append('| Exact optimum | ' + ' | '.join(f'{opt[p]:.3f} | –' for p in PS) + ' |')
     lines += ['', '± = standard deviation over training seeds (when more than one).', '',
               'Per run (variant, p, seed: mean capture time, updates, training wall s):', '']
     for r in sorted(runs, key=lambda r: (list(PAPER).index(r['variant']), r['p'], r['seed'])):

@@ -10,8 +10,11 @@ tensor ops instead of per-graph scatter calls. Above ``sparse_threshold`` nodes 
 matrix becomes the cost, so the layer switches automatically to an edge-list path (scatter
 softmax over the nonzeros of ``adj``) that computes the same function (tested equal).
 
-Measured forward time of one layer (in 32, out 32, 4 heads, B=1, 1 thread, this machine) is in
-``results/gat_benchmark.md`` (written by ``python -m stage_planner.gat``).
+Measured forward time of one layer (in 32, 4 heads x 8, B=1, 1 thread, this 2-core Xeon; written to
+``results/gat_benchmark.md`` by ``python -m stage_planner.gat --out ...``), median ms dense / sparse:
+n=17: 0.16 / 0.24, n=70: 0.22 / 0.29, n=500: 5.7 / 0.64, n=2000: 182 / 4.8 on a quiet machine
+(under load 7 from other jobs: 0.07/0.13, 0.14/0.17, 38/0.78, 622/35). Hence the automatic switch
+to the sparse path above ``sparse_threshold = 200`` nodes.
 
 Shapes:
     x:   ``[B, n, F_in]``  node features (B = number of graphs).
