@@ -309,12 +309,21 @@ def write_md(res: dict, path: str) -> None:
         L.append(f'| {r["map"]} | {r["n"]} | {r["robots"]} | {r["batch"]} | '
                  f'{"env + obs + actor forward" if r["with_actor"] else "env alone, random actions"} | '
                  f'{r["steps_per_s"]:.0f} | {r["env_s"]:.2f} | {r["policy_s"]:.2f} |')
-    L += ['', 'Time to quality on simple_case (from model cards; within 5% of the reference):', '']
+    L += ['', 'Time to quality on simple_case (greedy training curve against the reference; with '
+          '`--train-minutes` the policy is trained by this script because no simple_case model card was '
+          'available, its curve is in speed.json):', '']
     if res['time_to_quality']:
         for r in res['time_to_quality']:
-            L.append(f'- `{r["card"]}`: reference {r["reference"]} {r["reference_value"]:.3f}; reached after '
-                     f'{r["wall_s_to_within_5pct"]} s / {r["episodes_to_within_5pct"]} episodes '
-                     f'(total training {r["total_wall_s"]} s, threads {r["threads"]})')
+            ref, curve = r['reference_value'], r.get('curve') or []
+            marks = []
+            for tol in (0.25, 0.10, 0.05):
+                hit = next((c for c in curve if c['mean_capture_time'] <= (1 + tol) * ref), None)
+                marks.append(f'within {int(tol * 100)}%: ' + (f'{hit["wall_s"]:.0f} s / {hit["episodes"]} episodes'
+                                                              if hit else 'not reached'))
+            L.append(f'- `{r["card"]}`: reference = {r["reference"]} {ref:.3f}; best greedy on the curve '
+                     f'{r["best_on_curve"]:.3f}; ' + '; '.join(marks)
+                     + f' (training wall {float(r["total_wall_s"] or 0):.0f} s, {r["threads"]} torch thread(s), '
+                     'default TrainConfig, periodic greedy evaluation on 200 episodes)')
     else:
         L.append('- not available: no simple_case model card with a training curve was found '
                  f'(searched `{res["cards_glob"]}`).')
