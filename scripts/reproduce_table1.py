@@ -129,8 +129,7 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
         lines.append(f'| {LABEL[v]} | ' + ' | '.join(cells) + ' |')
     cards = []
     for p in PS:
-        cp = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'policies', 'simple_case',
-                          f'p{int(round(p * 10)):02d}.json')
+        cp = os.path.join(REPO, 'policies', 'simple_case', f'p{int(round(p * 10)):02d}.json')
         try:
             with open(cp) as f:
                 cards.append(json.load(f)['eval'])

@@ -3,9 +3,9 @@
 #   stage-train --map lab_demo --seed S --config ros2_ws/src/stage_planner/config/train_lab_demo.yaml --out policies/lab_demo/seedS.pt
 # Keys are TrainConfig fields (stage_planner/train_config.py documents each one).
 map: lab_demo
-updates: 300
+updates: 200
 batch_episodes: 64
-max_minutes: 6.0
+max_minutes: 4.0
 threads: 1
 lr_actor: 0.001
 lr_critic: 0.001

@@ -1,6 +1,6 @@
 # stage-train config for the simple use case (STAGE Fig. 1 / Table I), used for
 # policies/simple_case/p03.pt, p05.pt, p07.pt:
-#   stage-train --map simple_case --passable-prob 0.5 --config config/train_simple_case.yaml --out policies/simple_case/p05.pt
+#   stage-train --map simple_case --passable-prob 0.5 --config ros2_ws/src/stage_planner/config/train_simple_case.yaml --out policies/simple_case/p05.pt
 # Keys are TrainConfig fields (stage_planner/train_config.py documents each one).
 map: simple_case
 updates: 300
