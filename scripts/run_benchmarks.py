@@ -503,8 +503,17 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
     milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
     inv = inv_cmds
     learned = [r for r in rows if r['method'] in LEARNED]
+    milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
     L += ['## Invocations that produced these results (resumable runs add up)', '']
-    L += [f'- {i["started_utc"]} UTC: `{i["command"]}`' for i in inv] or ['- (no invocation log)']
+    L += [f'- {i["started_utc"]} UTC: `{i["command"]}`' + (f' ({i["note"]})' if i.get('note') else '')
+          for i in inv] or ['- (no invocation log)']
+    if milp:
+        mcfg = milp[0]['milp'].get('config', {})
+        L += ['', f'MILP runs: {sum(r["milp"]["solves"] for r in milp)} HiGHS solves over {len(milp)} configurations, '
+              f'mean {np.mean([r["milp"]["mean_solve_s"] for r in milp]):.3f} s per solve (model build + solve), '
+              f'{sum(r["milp"]["time_limited"] for r in milp)} stopped at the time limit with an incumbent, '
+              f'{sum(r["milp"]["fallbacks"] for r in milp)} without one (greedy optimistic fallback move); '
+              f'MilpConfig {json.dumps(mcfg)}']
     if learned:
         L += ['', 'Training actually done per learned policy (updates / episodes / wall s): '
               + '; '.join(f'{r["map"]} N={r["team_size"]} {r["method"]} s{r["seed"]}: {r.get("updates_run")} / '
