@@ -309,9 +309,9 @@ def write_md(res: dict, path: str) -> None:
         L.append(f'| {r["map"]} | {r["n"]} | {r["robots"]} | {r["batch"]} | '
                  f'{"env + obs + actor forward" if r["with_actor"] else "env alone, random actions"} | '
                  f'{r["steps_per_s"]:.0f} | {r["env_s"]:.2f} | {r["policy_s"]:.2f} |')
-    L += ['', 'Time to quality on simple_case (greedy training curve against the reference; with '
-          '`--train-minutes` the policy is trained by this script because no simple_case model card was '
-          'available, its curve is in speed.json):', '']
+    L += ['', 'Time to quality on simple_case: first point of the greedy training curve (model cards under '
+          'policies/, and with `--train-minutes` a run trained by this script, card in a temp dir, curve in '
+          'speed.json) within 25 / 10 / 5% of the exact optimum; wall times include the periodic evaluations:', '']
     if res['time_to_quality']:
         for r in res['time_to_quality']:
             ref, curve = r['reference_value'], r.get('curve') or []
@@ -322,8 +322,9 @@ def write_md(res: dict, path: str) -> None:
                                                               if hit else 'not reached'))
             L.append(f'- `{r["card"]}`: reference = {r["reference"]} {ref:.3f}; best greedy on the curve '
                      f'{r["best_on_curve"]:.3f}; ' + '; '.join(marks)
-                     + f' (training wall {float(r["total_wall_s"] or 0):.0f} s, {r["threads"]} torch thread(s), '
-                     'default TrainConfig, periodic greedy evaluation on 200 episodes)')
+                     + f' (training wall {float(r["total_wall_s"] or 0):.0f} s, {r["threads"]} torch thread(s)'
+                     + (', trained by this script with the default TrainConfig)' if not r['card'].startswith('policies')
+                        else ')'))
     else:
         L.append('- not available: no simple_case model card with a training curve was found '
                  f'(searched `{res["cards_glob"]}`).')
