@@ -447,6 +447,7 @@ def prefix_tables(rows: List[dict], maps, sizes, present) -> List[str]:
 def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: bool = False) -> None:
     rows = load_raw(cfg)
     agg = aggregate(rows)
+    milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
     os.makedirs(cfg.out, exist_ok=True)
     write_csv(agg, os.path.join(cfg.out, 'benchmarks.csv'))
     write_png(agg, os.path.join(cfg.out, 'benchmarks.png'))
@@ -486,6 +487,19 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
         L.append('')
     L += prefix_tables(rows, maps, sizes, present)
     L += ['## Where STAGE is not the lowest', '', stage_sentence(agg, rows, cfg), '']
+    if milp:
+        solves = sum(r['milp']['solves'] for r in milp)
+        L += ['## Caveats', '',
+              f'- The MILP is an anchor with a short lookahead (h = {milp[0]["milp"]["config"].get("horizon")}) and '
+              f'a {milp[0]["milp"]["config"].get("time_limit")} s budget per solve on a loaded 2-core machine: '
+              f'{100.0 * sum(r["milp"]["time_limited"] for r in milp) / max(solves, 1):.0f}% of its solves stopped '
+              f'at the time limit and {100.0 * sum(r["milp"]["fallbacks"] for r in milp) / max(solves, 1):.0f}% '
+              'had no incumbent (greedy fallback move), so it is not an optimum; where it loses to a '
+              'shortest-path planner on the same episodes (table above) the likely cause is the short horizon '
+              'and the time limit (not separately verified here; the tests check that with a long enough '
+              'horizon it reproduces the exact optimum on small graphs).',
+              '- Episode counts differ by method (planners 1,000; MILP and learned fewer): compare on the '
+              'same-episode table; its CIs are correspondingly wider.', '']
     L += ['## Methods', '',
           '- STAGE: `stage_planner.train.train` (counterfactual PG, bi-scale GAT), greedy policy; '
           'structure-blind: the same trainer with `ablation=structure_blind` (vulnerable edges always '
@@ -503,7 +517,6 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
     milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
     inv = inv_cmds
     learned = [r for r in rows if r['method'] in LEARNED]
-    milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
     L += ['## Invocations that produced these results (resumable runs add up)', '']
     L += [f'- {i["started_utc"]} UTC: `{i["command"]}`' + (f' ({i["note"]})' if i.get('note') else '')
           for i in inv] or ['- (no invocation log)']
