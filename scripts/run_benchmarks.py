@@ -353,6 +353,9 @@ def write_png(agg: List[dict], path: str) -> None:
         ax.set_xticks(sorted({r['team_size'] for r in agg}))
         ax.grid(alpha=0.3)
     axes[0][-1].legend(fontsize=7)
+    if any(r['episodes_per_seed'] < FULL['episodes'] or (r['method'] in LEARNED and (r['seeds'] or 0) < FULL['seeds'])
+           for r in agg):
+        fig.suptitle('REDUCED run (fewer episodes/seeds, minutes of training): see benchmarks.md', fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
