@@ -332,30 +332,25 @@ def write_curve(curve: List[dict], base: str, title: str, optimum: Optional[floa
 
 
 def exact_optimum(topo) -> Optional[float]:
-    """Exact optimal mean capture time (``stage_planner.exact.ExactPlanner``); None if intractable.
+    """Exact optimal mean capture time (``stage_planner.exact.ExactPlanner``); None if the planner
+    refuses the map (moving target, too many states).
 
     Only tried on small maps (<= 40 nodes): on OFFICE/MUSEUM the DP would run for minutes first."""
     if topo.num_nodes > 40:
         return None
+    from .exact import ExactError, ExactPlanner
     try:
-        from .exact import ExactPlanner
         return float(ExactPlanner(topo).optimal_mean_capture_time())
-    except Exception:
+    except ExactError:
         return None
 
 
 def final_eval(topo, policy, episodes: int, seed: int) -> dict:
-    """10k-episode evaluation, with L1's ``evaluate`` when importable (``stage-eval`` equivalent)."""
-    try:
-        from .evaluate import evaluate
-        r = evaluate(topo, policy, episodes=episodes, seed=seed, batch=2000)
-        return {'mean_capture_time': float(r.mean_capture_time), 'ci95': float(getattr(r, 'ci95', float('nan'))),
-                'episodes': int(getattr(r, 'episodes', episodes)), 'evaluator': 'stage_planner.evaluate.evaluate',
-                'seed': seed}
-    except Exception:
-        ev = greedy_eval(topo, policy, episodes, seed)
-        return {'mean_capture_time': ev.mean, 'ci95': ev.ci95, 'episodes': ev.episodes,
-                'capture_rate': ev.capture_rate, 'evaluator': 'stage_planner.train.greedy_eval', 'seed': seed}
+    """The ``stage-eval``-equivalent evaluation recorded in the model card."""
+    from .evaluate import evaluate
+    r = evaluate(topo, policy, episodes=episodes, seed=seed, batch=2000)
+    return {'mean_capture_time': float(r.mean_capture_time), 'ci95': float(r.ci95), 'episodes': int(r.episodes),
+            'capture_rate': float(r.capture_rate), 'evaluator': 'stage_planner.evaluate.evaluate', 'seed': seed}
 
 
 # --------------------------------------------------------------------------- CLI
