@@ -18,7 +18,6 @@ import argparse
 import glob
 import json
 import os
-import platform
 import re
 import sys
 import tempfile
@@ -26,15 +25,9 @@ import time
 
 import numpy as np
 
+from stage_planner.machine import machine_info as machine
 
-def machine() -> dict:
-    cpu = ''
-    try:
-        with open('/proc/cpuinfo') as f:
-            cpu = next((l.split(':', 1)[1].strip() for l in f if l.startswith('model name')), '')
-    except OSError:
-        pass
-    return {'cpu': cpu, 'nproc': os.cpu_count(), 'python': platform.python_version()}
+
 
 
 def make_policy(spec: str, topo):

@@ -24,13 +24,14 @@ import argparse
 import glob
 import json
 import os
-import platform
 import shlex
 import sys
 import time
 from typing import Dict, List
 
 import numpy as np
+
+from stage_planner.machine import machine_info as machine
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -40,20 +41,6 @@ class UsageError(Exception):
 
 
 # --------------------------------------------------------------------------- helpers
-def machine() -> dict:
-    cpu = ''
-    try:
-        with open('/proc/cpuinfo') as f:
-            cpu = next((ln.split(':', 1)[1].strip() for ln in f if ln.startswith('model name')), '')
-    except OSError:
-        pass
-    try:
-        load = os.getloadavg()
-    except OSError:
-        load = (float('nan'),) * 3
-    import torch
-    return {'nproc': os.cpu_count(), 'cpu_model': cpu or platform.processor(), 'python': platform.python_version(),
-            'torch': torch.__version__, 'loadavg_at_start': [round(x, 2) for x in load]}
 
 
 def pct(ms: List[float]) -> Dict[str, float]:
@@ -302,7 +289,7 @@ def write_md(res: dict, path: str) -> None:
     L = ['# Speed and scale', '', f'- command: `{res["command"]}`',
          f'- machine: {res["machine"]["nproc"]} cores, {res["machine"]["cpu_model"]}, Python '
          f'{res["machine"]["python"]}, torch {res["machine"]["torch"]}; load average at start '
-         f'{res["machine"]["loadavg_at_start"]} (the machine was shared with other work: absolute numbers '
+         f'{res["machine"]["loadavg"]} (the machine was shared with other work: absolute numbers '
          f'are pessimistic)', '', '## (a) Training throughput (env steps/s = episodes x moves per second)', '',
          '| map | n | N | B | what | env steps/s | env s | policy s |', '|---|---|---|---|---|---|---|---|']
     for r in res['throughput']:

@@ -25,7 +25,6 @@ import dataclasses
 import json
 import multiprocessing as mp
 import os
-import platform
 import shlex
 import sys
 import time
@@ -33,6 +32,8 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Optional
 
 import numpy as np
+
+from stage_planner.machine import machine_info as machine
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BENCH_TRAIN_YAML = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'config', 'bench_train.yaml')
@@ -279,14 +280,6 @@ def tasks_for(cfg: BenchConfig) -> List[tuple]:
 
 
 # --------------------------------------------------------------------------- report
-def machine() -> dict:
-    cpu = ''
-    try:
-        with open('/proc/cpuinfo') as f:
-            cpu = next((ln.split(':', 1)[1].strip() for ln in f if ln.startswith('model name')), '')
-    except OSError:
-        pass
-    return {'nproc': os.cpu_count(), 'cpu_model': cpu or platform.processor(), 'python': platform.python_version()}
 
 
 def load_raw(cfg: BenchConfig) -> List[dict]:
@@ -563,8 +556,8 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
           f'- compute: {cpu_s / 60:.1f} process wall-minutes summed over configurations (this invocation: wall '
           f'{wall_s / 60:.1f} min, {cfg.jobs} job(s)); machine: {mc["nproc"]} cores, {mc["cpu_model"]}, '
           f'Python {mc["python"]} (shared with other work while it ran)',
-          f'- per-configuration numbers (seed means, updates run, solve times): `benchmarks.csv`; '
-          f'figure: `benchmarks.png`; raw capture times: `benchmarks_raw/`', '']
+          '- per-configuration numbers (seed means, updates run, solve times): `benchmarks.csv`; '
+          'figure: `benchmarks.png`; raw capture times: `benchmarks_raw/`', '']
     with open(os.path.join(cfg.out, 'benchmarks.md'), 'w') as f:
         f.write('\n'.join(L))
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import time
 from typing import Callable, Dict, List, Optional
 
 from stage_msgs_py.codec import RobotState, kind_name, to_json

@@ -10,7 +10,6 @@ from __future__ import annotations
 import sys
 from typing import List, Optional
 
-import rclpy
 from stage_msgs_py.node_runner import run_node
 from rclpy.node import Node
 

@@ -21,7 +21,6 @@ import sys
 import time
 from typing import List, Optional
 
-import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor

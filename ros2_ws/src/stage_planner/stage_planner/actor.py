@@ -21,7 +21,6 @@ from dataclasses import asdict, dataclass, field
 
 import torch
 from torch import nn
-import torch.nn.functional as F
 
 from .encoder import BiScaleEncoder, EncoderConfig, TimeEmbedding
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import subprocess
 from typing import Optional
 
@@ -23,6 +22,7 @@ import torch
 
 from .actor import Actor, ActorConfig
 from .learned_policy import LearnedPolicy
+from .machine import machine_info
 from .observation import OBS_VERSION, MapStatic
 
 FORMAT = 'stage_policy'
@@ -46,18 +46,6 @@ def _git_commit() -> str:
         return 'unknown'
 
 
-def machine_info() -> dict:
-    cpu = platform.processor() or 'unknown'
-    try:
-        with open('/proc/cpuinfo') as f:
-            for line in f:
-                if line.startswith('model name'):
-                    cpu = line.split(':', 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return {'nproc': os.cpu_count(), 'cpu_model': cpu, 'platform': platform.platform(),
-            'torch': torch.__version__, 'torch_threads': torch.get_num_threads()}
 
 
 def save_policy(path: str, actor: Actor, topo, train_config=None, structure_blind: bool = False,

@@ -443,7 +443,7 @@ class SearchEnv:
         this step) and ``reveals`` (list of (episode, edge row, passable) made this step).
         """
         a = self.check_actions(actions)
-        s, k, B = self.static, self.knowledge, self.B
+        s, k = self.static, self.knowledge
         live = ~self.done
         old_pos = k.positions.copy()
         new_pos = np.take_along_axis(s.action_nodes(old_pos), a.clip(0, s.A - 1)[..., None], axis=2)[..., 0]

@@ -19,7 +19,6 @@ import itertools
 import json
 import sys
 import time
-from dataclasses import dataclass
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
@@ -27,7 +26,7 @@ import numpy as np
 from topo_map.loader import MapError, add_override_args, load_map, overrides_from_args
 from topo_map.map_model import MOTION_STATIONARY, TopoMap
 
-from .observation import PASSABLE, UNKNOWN, BLOCKED, Obs
+from .observation import Obs
 
 _U, _P, _B = 0, 1, 2   # per vulnerable edge, same codes as EdgeStatus
 

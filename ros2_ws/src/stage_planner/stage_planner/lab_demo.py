@@ -31,6 +31,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .machine import describe
+
 MAP = 'lab_demo'
 EDGE = (8, 15)
 TARGETS = (10, 16)
@@ -256,7 +258,7 @@ def write_outputs(cfg: ReplayConfig, results: Sequence[CaseResult], optimum: flo
             w.writerow([' '.join(map(str, d[c])) if isinstance(d[c], list) else d[c] for c in cols])
     per = summarise(results, optimum)
     lines = ['# Lab-demo replay (map lab_demo, vulnerable edge (8,15), full ROS 2 stack over DDS)', '',
-             f'Command: `stage-lab-demo {" ".join(cfg.argv)}`; machine: {_machine()}; {len(results)} missions in {seconds:.0f} s '
+             f'Command: `stage-lab-demo {" ".join(cfg.argv)}`; machine: {describe()}; {len(results)} missions in {seconds:.0f} s '
              f'(time scale {cfg.time_scale}, {cfg.jobs} at a time).', '',
              f'Exact optimum of the lab map (stage-exact): **{optimum:.3f}** expected capture time.', '',
              '| policy | (8,15) | target | robot 1 path | robot 2 path | robot 2 used (8,15) | capture time | = pure env |',
@@ -283,14 +285,6 @@ def write_outputs(cfg: ReplayConfig, results: Sequence[CaseResult], optimum: flo
     return text
 
 
-def _machine() -> str:
-    cpu = ''
-    try:
-        with open('/proc/cpuinfo', encoding='utf-8') as f:
-            cpu = next((ln.split(':', 1)[1].strip() for ln in f if ln.startswith('model name')), '')
-    except OSError:
-        pass
-    return f'{os.cpu_count()} cores{", " + cpu if cpu else ""}'
 
 
 def plot_paths(results: Sequence[CaseResult], out: str) -> None:

@@ -143,7 +143,7 @@ class Trainer:
     @torch.no_grad()
     def rollout(self) -> Dict[str, torch.Tensor]:
         """Returns a dict of ``[S, B, ...]`` tensors (S = steps until all B episodes ended)."""
-        env, cfg = self.env, self.cfg
+        env = self.env
         obs = env.reset()
         steps: List[Dict[str, torch.Tensor]] = []
         while not env.done.all():
@@ -230,7 +230,6 @@ class Trainer:
         logits = self.actor(f['team_feat'], f['self_feat'], f['adj'], f['lr_adj'], f['action_nodes'],
                             f['action_mask'], f['positions'], f['t'])
         logp = torch.log_softmax(logits, -1)                                   # [SB, N, A]
-        logp_a = logp.gather(-1, f['actions'].unsqueeze(-1)).squeeze(-1)      # [SB, N]
         with torch.no_grad():
             q_cf = self.critic.counterfactual_q(f['team_feat'], f['adj'], f['lr_adj'], f['positions'],
                                                 f['action_nodes'], f['t'], f['actions'])

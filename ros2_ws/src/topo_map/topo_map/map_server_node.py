@@ -21,7 +21,6 @@ import sys
 from dataclasses import dataclass
 from typing import List, Optional
 
-import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
 from stage_msgs_py.node_runner import run_node

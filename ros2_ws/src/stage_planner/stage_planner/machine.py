@@ -1,0 +1,34 @@
+"""What machine a figure came from: written into model cards, results files and reports."""
+from __future__ import annotations
+
+import os
+import platform
+
+
+def cpu_model() -> str:
+    try:
+        with open('/proc/cpuinfo', encoding='utf-8') as f:
+            for line in f:
+                if line.startswith('model name'):
+                    return line.split(':', 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or 'unknown'
+
+
+def machine_info() -> dict:
+    """nproc, CPU model, Python, platform, load average now, torch version and threads."""
+    try:
+        load = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        load = None
+    import torch
+    return {'nproc': os.cpu_count(), 'cpu_model': cpu_model(), 'python': platform.python_version(),
+            'platform': platform.platform(), 'loadavg': load, 'torch': torch.__version__,
+            'torch_threads': torch.get_num_threads()}
+
+
+def describe(info: dict = None) -> str:
+    """One line for a report, e.g. '2 cores, Intel(R) Xeon(R) Processor, Python 3.12.1'."""
+    info = info or machine_info()
+    return f'{info["nproc"]} cores, {info["cpu_model"]}, Python {info["python"]}'
