@@ -258,7 +258,7 @@ def write_outputs(cfg: ReplayConfig, results: Sequence[CaseResult], optimum: flo
             w.writerow([' '.join(map(str, d[c])) if isinstance(d[c], list) else d[c] for c in cols])
     per = summarise(results, optimum)
     lines = ['# Lab-demo replay (map lab_demo, vulnerable edge (8,15), full ROS 2 stack over DDS)', '',
-             f'Command: `stage-lab-demo {" ".join(cfg.argv)}`; machine: {describe()}; {len(results)} missions in {seconds:.0f} s '
+             f'Command: `{" ".join(("stage-lab-demo",) + cfg.argv)}` (`./run_demo.sh` runs it with the defaults); machine: {describe()}; {len(results)} missions in {seconds:.0f} s '
              f'(time scale {cfg.time_scale}, {cfg.jobs} at a time).', '',
              f'Exact optimum of the lab map (stage-exact): **{optimum:.3f}** expected capture time.', '',
              '| policy | (8,15) | target | robot 1 path | robot 2 path | robot 2 used (8,15) | capture time | = pure env |',
