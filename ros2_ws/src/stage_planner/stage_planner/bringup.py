@@ -66,12 +66,18 @@ def check_args(a: argparse.Namespace) -> Optional[str]:
     return None
 
 
+def _default_sigint() -> None:
+    # A shell without job control starts background jobs with SIGINT ignored, and Python keeps an
+    # inherited SIG_IGN (no KeyboardInterrupt): give every child the default so SIGINT stops it.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Child:
     def __init__(self, spec: NodeSpec, cmd: List[str], log_path: str, sink):
         self.spec, self.cmd = spec, cmd
         self.log = open(log_path, 'w', encoding='utf-8')
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                     bufsize=1, start_new_session=True)
+                                     bufsize=1, start_new_session=True, preexec_fn=_default_sigint)
         self.thread = threading.Thread(target=self._pump, args=(sink,), daemon=True)
         self.thread.start()
 
