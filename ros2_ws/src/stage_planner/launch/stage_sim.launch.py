@@ -5,7 +5,7 @@
     ros2 launch stage_planner stage_sim.launch.py map:=simple_case \\
         policy:=policies/simple_case/p05.pt scenario:=sim_bridge/config/simple_blocked.yaml time_scale:=20
 """
-from stage_planner.nodes_spec import BringupConfig, node_list
+from stage_planner.nodes_spec import BringupConfig, launch_description, node_list
 
 ARGUMENTS = {            # launch argument -> default (strings, as launch passes them)
     'map': 'simple_case',
@@ -34,15 +34,4 @@ def node_specs(args: dict):
 
 
 def generate_launch_description():
-    from launch import LaunchDescription
-    from launch.actions import DeclareLaunchArgument, OpaqueFunction
-    from launch.substitutions import LaunchConfiguration
-    from launch_ros.actions import Node
-
-    def setup(context):
-        args = {k: LaunchConfiguration(k).perform(context) for k in ARGUMENTS}
-        return [Node(package=s.package, executable=s.executable, name=s.name, namespace=s.namespace or None,
-                     parameters=[s.params], output='screen') for s in node_specs(args)]
-
-    return LaunchDescription([DeclareLaunchArgument(k, default_value=v) for k, v in ARGUMENTS.items()]
-                             + [OpaqueFunction(function=setup)])
+    return launch_description(ARGUMENTS, node_specs)

@@ -108,3 +108,23 @@ def command(spec: NodeSpec, params_file: str, python: str) -> List[str]:
     if spec.namespace:
         cmd += ['-r', f'__ns:={spec.namespace}']
     return cmd + ['--params-file', params_file]
+
+
+def launch_description(arguments: Dict[str, str], specs_for):
+    """The ``LaunchDescription`` of a launch file: one DeclareLaunchArgument per entry of
+    ``arguments`` (name -> default string) and the nodes ``specs_for(argument strings)`` returns.
+
+    ``launch`` / ``launch_ros`` are imported here, only when a launch file is really launched:
+    they are not on PyPI, and the tests check the node lists without them."""
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    def setup(context):
+        args = {k: LaunchConfiguration(k).perform(context) for k in arguments}
+        return [Node(package=s.package, executable=s.executable, name=s.name, namespace=s.namespace or None,
+                     parameters=[s.params], output='screen') for s in specs_for(args)]
+
+    return LaunchDescription([DeclareLaunchArgument(k, default_value=v) for k, v in arguments.items()]
+                             + [OpaqueFunction(function=setup)])
