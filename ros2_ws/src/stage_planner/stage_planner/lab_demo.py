@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import glob
 import json
 import os
@@ -37,6 +38,13 @@ MAP = 'lab_demo'
 EDGE = (8, 15)
 TARGETS = (10, 16)
 DEFAULT_POLICIES = 'policies/lab_demo/seed*.pt'
+
+
+@functools.lru_cache(maxsize=1)
+def lab_map():
+    """The lab map, read once per process (case weights, rollouts and the figure all use it)."""
+    from topo_map.loader import load_map
+    return load_map(MAP)
 
 
 @dataclass(frozen=True)
@@ -85,8 +93,7 @@ class Case:
 
     @property
     def weight(self) -> float:
-        from topo_map.loader import load_map
-        topo = load_map(MAP)
+        topo = lab_map()
         p = topo.vulnerable[EDGE]
         return (p if self.passable else 1 - p) * topo.scenario.target_prior[self.target]
 
@@ -120,12 +127,10 @@ def used_edge(path: Sequence[int], edge: Tuple[int, int] = EDGE) -> bool:
 # --------------------------------------------------------------------------- pure environment
 def env_rollout(policy_spec: str, passable: bool, target: int, seed: int = 0) -> Tuple[List[List[int]], int]:
     """Node-id paths per robot ``[N][steps+1]`` and the capture time of the pure environment."""
-    from topo_map.loader import load_map
-
     from .env import EnvConfig, Scenario, SearchEnv
     from .planner_config import load_policy_spec
 
-    topo = load_map(MAP)
+    topo = lab_map()
     policy = load_policy_spec(policy_spec, topo)
     env = SearchEnv(topo, EnvConfig(batch_size=1, seed=seed))
     sc = Scenario.from_ids(topo, passable=[EDGE] if passable else [], blocked=[] if passable else [EDGE],
@@ -293,10 +298,9 @@ def plot_paths(results: Sequence[CaseResult], out: str) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    from topo_map.loader import load_map
     from topo_map.render import draw_map
 
-    topo = load_map(MAP)
+    topo = lab_map()
     pos = {n.id: np.array([n.x, n.y]) for n in topo.nodes}
     fig, axes = plt.subplots(1, 2, figsize=(13, 5.6))
     policies = sorted({r.policy for r in results})
@@ -322,10 +326,8 @@ def plot_paths(results: Sequence[CaseResult], out: str) -> None:
 
 
 def exact_optimum() -> float:
-    from topo_map.loader import load_map
-
     from .exact import ExactPlanner
-    return float(ExactPlanner(load_map(MAP)).optimal_mean_capture_time())
+    return float(ExactPlanner(lab_map()).optimal_mean_capture_time())
 
 
 def parse_args(argv=None) -> ReplayConfig:
