@@ -1,5 +1,7 @@
-"""The lab-demo replay: one trained policy through the full ROS stack, both edge statuses, paths
-equal to the pure-environment rollout; bad CLI input gets one line and exit 2."""
+"""The lab-demo replay: one trained policy through the full ROS stack (the default mode: one
+process per mission hosting every node, over DDS), both edge statuses, paths equal to the
+pure-environment rollout; bad CLI input gets one line and exit 2. The one-process-per-node layout
+(``--separate-processes``) is the plain ``stage-bringup`` of tests/test_integration_ros.py."""
 import os
 import subprocess
 import sys
@@ -16,6 +18,7 @@ POLICY = os.path.join(ROOT, 'policies', 'lab_demo', 'seed0.pt')
 def test_replay_one_policy_both_statuses_matches_pure_env(ros_env, tmp_path):
     cfg = lab_demo.ReplayConfig(policies=(POLICY,), out=str(tmp_path / 'out'), jobs=2, time_scale=40.0,
                                 timeout=90.0, domain_base=int(ros_env['ROS_DOMAIN_ID'])).validate()
+    assert not cfg.separate_processes      # the default: what ./run_demo.sh runs
     results = [lab_demo.run_case(lab_demo.Case(POLICY, ok, 16), cfg, int(ros_env['ROS_DOMAIN_ID']))
                for ok in (True, False)]
     by = {r.edge: r for r in results}
@@ -24,6 +27,8 @@ def test_replay_one_policy_both_statuses_matches_pure_env(ros_env, tmp_path):
         assert r.matches_env, (r.robot1_path, r.robot2_path)
         assert r.robot2_path[-1] == 16 or r.robot1_path[-1] == 16
         assert os.path.isfile(os.path.join(cfg.out, r.bag, 'metadata.yaml'))
+        with open(os.path.join(cfg.out, 'runs', r.case, 'bringup.log')) as f:
+            assert 'nodes in one process' in f.read()
     # the route adapts to what robot 1 revealed at node 8
     assert by['passable'].robot2_used_edge and 8 in by['passable'].robot2_path
     assert not by['blocked'].robot2_used_edge and 8 not in by['blocked'].robot2_path
@@ -37,6 +42,11 @@ def test_used_edge_and_adapts_rules():
     assert lab_demo.adapts([mk('passable', 16, [4, 3, 2, 8, 15, 16]), mk('blocked', 16, [4, 3, 5, 6, 7])])
     assert not lab_demo.adapts([mk('passable', 16, [4, 3, 5]), mk('blocked', 16, [4, 3, 5, 6, 7])])
     assert not lab_demo.adapts([mk('passable', 16, [4, 3, 2, 8, 15, 16]), mk('blocked', 16, [4, 3, 2, 8])])
+
+
+def test_separate_processes_flag():
+    assert not lab_demo.parse_args(['--policies', 'baseline:optimistic']).separate_processes
+    assert lab_demo.parse_args(['--policies', 'baseline:optimistic', '--separate-processes']).separate_processes
 
 
 def test_case_weights_sum_to_one():

@@ -10,15 +10,15 @@ from __future__ import annotations
 import sys
 from typing import List, Optional
 
-from stage_msgs_py.node_runner import run_node
+from stage_msgs_py.node_runner import NodeMain, run_node
 from rclpy.node import Node
 
 from stage_msgs_py.ros import make_subscription
 
 
 class MissionWatch(Node):
-    def __init__(self):
-        super().__init__('mission_watch')
+    def __init__(self, **node_kwargs):
+        super().__init__('mission_watch', **node_kwargs)
         self.final = None
         self.sub = make_subscription(self, 'mission_status', self._on_status)
 
@@ -29,9 +29,13 @@ class MissionWatch(Node):
             print(f'mission {msg.state} at step {msg.step}{extra}', flush=True)
 
 
+NODE_MAIN = NodeMain('mission-watch', MissionWatch, until=lambda n: n.final is not None,
+                     exit_code=lambda n: 0 if n.final is not None else 1)
+
+
 def main(argv: Optional[List[str]] = None) -> int:
-    return run_node('mission-watch', MissionWatch, argv=argv, until=lambda n: n.final is not None,
-                    exit_code=lambda n: 0 if n.final is not None else 1)
+    return run_node(NODE_MAIN, argv)
+
 
 if __name__ == '__main__':
     sys.exit(main())

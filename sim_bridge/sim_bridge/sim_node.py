@@ -24,7 +24,7 @@ from typing import List, Optional
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from stage_msgs_py.node_runner import run_node
+from stage_msgs_py.node_runner import NodeMain, run_node
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -56,8 +56,8 @@ def read_config(node: Node) -> SimConfig:
 
 
 class SimNode(Node):
-    def __init__(self):
-        super().__init__(NODE_NAME)
+    def __init__(self, **node_kwargs):
+        super().__init__(NODE_NAME, **node_kwargs)
         self.cfg = read_config(self)
         ov = ScenarioOverrides(num_robots=self.cfg.num_robots or None, horizon=self.cfg.horizon or None)
         try:
@@ -186,15 +186,17 @@ class SimNode(Node):
             self.bag.close()
 
 
-def _build() -> 'SimNode':
-    node = SimNode()
+def _build(**node_kwargs) -> 'SimNode':
+    node = SimNode(**node_kwargs)
     node.start()
     return node
 
 
+NODE_MAIN = NodeMain('sim-bridge', _build, errors=(ScenarioError,), before_destroy=lambda node, _ex: node.close())
+
+
 def main(argv: Optional[List[str]] = None) -> int:
-    return run_node('sim-bridge', _build, errors=(ScenarioError,), argv=argv,
-                    before_destroy=lambda node, _ex: node.close())
+    return run_node(NODE_MAIN, argv)
 
 
 if __name__ == '__main__':

@@ -8,6 +8,9 @@ of the mission, then stop every child (SIGINT, then SIGTERM, then SIGKILL).
 The node list is :func:`stage_planner.nodes_spec.node_list` (the launch files use the same one).
 The end of the mission is the first MissionStatus that is not 'running', received over DDS by a
 helper child (``sim_bridge.mission_watch_node``; bringup itself stays free of rclpy). Exit: 0 captured, 1 mission timeout / --timeout / a child died, 2 bad arguments.
+
+``--in-process``: the same nodes (and the mission watch) as rclpy nodes in ONE process, still
+talking over DDS (:mod:`stage_planner.composed_bringup`): same outputs, no per-node start-up cost.
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ import sys
 import tempfile
 import threading
 import time
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 from .nodes_spec import BringupConfig, NodeSpec, command, node_list, params_yaml
 from .planner_config import TIMINGS
@@ -29,8 +32,14 @@ _END = re.compile(r'mission (captured|timeout|aborted) at step (\d+)')
 WATCH = NodeSpec('mission_watch', 'sim_bridge', '', 'sim_bridge.mission_watch_node', '', ())
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):   # one stderr line, exit 2 (argparse would add the usage)
+        print(f'{self.prog}: error: {message}', file=sys.stderr)
+        sys.exit(2)
+
+
 def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(prog='stage-bringup', description=__doc__.split('\n\n')[0])
+    ap = _Parser(prog='stage-bringup', description=__doc__.split('\n\n')[0])
     ap.add_argument('--map', default='simple_case', help='shipped map name or path (default simple_case)')
     ap.add_argument('--policy', default='baseline:optimistic', help='checkpoint path or baseline:<name>')
     ap.add_argument('--scenario', default='', help='sim scenario YAML (default: drawn from the priors)')
@@ -42,6 +51,8 @@ def parse_args(argv: Optional[List[str]] = None) -> argparse.Namespace:
     ap.add_argument('--out', default='', help='output dir: episode.jsonl, bag/, logs (default: a temp dir)')
     ap.add_argument('--timeout', type=float, default=300.0, help='wall seconds before giving up (default 300)')
     ap.add_argument('--no-map-server', action='store_true', help='do not start topo_map\'s map server')
+    ap.add_argument('--in-process', action='store_true',
+                    help='host every node in this one process (still over DDS) instead of one process each')
     return ap.parse_args(argv)
 
 
@@ -111,15 +122,27 @@ def stop_all(children: List[Child], grace: float = 5.0) -> None:
         c.log.close()
 
 
-def run(cfg: BringupConfig, timeout: float, quiet: bool = False, linger_s: float = 1.0) -> dict:
-    """Start the nodes, wait for the mission's end or ``timeout``; returns ``{'state', 'step', 'exit'}``."""
+def prepare(cfg: BringupConfig) -> List[Tuple[NodeSpec, str]]:
+    """The output dir, no stale planner state, one params file per node: ``[(spec, params file)]``
+    in start order (both the process and the in-process bringup start from this)."""
     os.makedirs(cfg.out_dir, exist_ok=True)
-    specs = node_list(cfg)
-    # a new mission: planners must not resume from an earlier run's records in a reused --out
-    for s in specs:
+    out = []
+    for s in node_list(cfg):
+        # a new mission: planners must not resume from an earlier run's records in a reused --out
         stale = s.params.get('state_file')
         if stale and os.path.isfile(stale):
             os.remove(stale)
+        pfile = os.path.join(cfg.out_dir, 'params', f'{s.label.replace("/", "_")}.yaml')
+        os.makedirs(os.path.dirname(pfile), exist_ok=True)
+        with open(pfile, 'w', encoding='utf-8') as f:
+            f.write(params_yaml(s))
+        out.append((s, pfile))
+    return out
+
+
+def run(cfg: BringupConfig, timeout: float, quiet: bool = False, linger_s: float = 1.0) -> dict:
+    """Start the nodes, wait for the mission's end or ``timeout``; returns ``{'state', 'step', 'exit'}``."""
+    specs = prepare(cfg)
     result = {'state': 'running', 'step': None}
     done = threading.Event()
     lock = threading.Lock()
@@ -135,11 +158,7 @@ def run(cfg: BringupConfig, timeout: float, quiet: bool = False, linger_s: float
 
     children: List[Child] = []
     try:
-        for s in specs:
-            pfile = os.path.join(cfg.out_dir, 'params', f'{s.label.replace("/", "_")}.yaml')
-            os.makedirs(os.path.dirname(pfile), exist_ok=True)
-            with open(pfile, 'w', encoding='utf-8') as f:
-                f.write(params_yaml(s))
+        for s, pfile in specs:
             log = os.path.join(cfg.out_dir, 'logs', f'{s.label.replace("/", "_")}.log')
             os.makedirs(os.path.dirname(log), exist_ok=True)
             children.append(Child(s, command(s, pfile, sys.executable), log, sink))
@@ -174,20 +193,25 @@ def main(argv: Optional[List[str]] = None) -> int:
     cfg = BringupConfig(map=a.map, policy=a.policy, scenario=os.path.abspath(a.scenario) if a.scenario else '',
                         seed=a.seed, time_scale=a.time_scale, speed=a.speed, num_robots=a.num_robots,
                         timing=a.timing, out_dir=os.path.abspath(out), with_map_server=not a.no_map_server)
-    print(f'stage-bringup: {len(node_list(cfg))} nodes, output in {cfg.out_dir}', flush=True)
-    interrupted = False
+    if a.in_process:
+        from .composed_bringup import run as runner   # imports rclpy: only when asked for
+    else:
+        runner = run
+    print(f'stage-bringup: {len(node_list(cfg))} nodes{" in one process" if a.in_process else ""}, '
+          f'output in {cfg.out_dir}', flush=True)
     try:
-        res = run(cfg, a.timeout)
+        res = runner(cfg, a.timeout)
     except KeyboardInterrupt:
-        interrupted = True
         res = {'state': 'interrupted', 'exit': 1}
     msg = f'stage-bringup: mission {res["state"]}'
     if res.get('step') is not None:
         msg += f' at step {res["step"]}'
-    if res.get('failed'):
+    if res.get('failed') and 'code' in res:
         msg += f' ({res["failed"]} exited with code {res["code"]}; see {cfg.out_dir}/logs)'
+    elif res.get('failed'):
+        msg += f' ({res["failed"]} failed to start: see its line above)'
     print(msg, file=sys.stderr if res['exit'] else sys.stdout, flush=True)
-    return 130 if interrupted else res['exit']
+    return 130 if res['state'] == 'interrupted' else res['exit']
 
 
 if __name__ == '__main__':

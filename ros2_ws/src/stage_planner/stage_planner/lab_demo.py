@@ -2,14 +2,16 @@
 
 For every policy x {(8,15) passable, blocked} x {target at node 10, node 16} one headless mission
 runs over real DDS: map server + one STAGE planner per robot + sim_bridge, started by
-``stage-bringup`` on a ROS domain of its own, faster than real time. Collected per run: each
-robot's node path, the capture time, whether robot 2 used edge (8,15), whether the ROS run took
-exactly the nodes the pure environment (``stage_planner.env``) gives for the same scenario, and
-one rosbag2 (MCAP) file. Output under ``--out``: ``runs.csv``, ``summary.md`` (the table),
+``stage-bringup`` on a ROS domain of its own, faster than real time. By default each mission is ONE
+process hosting all its nodes (``stage-bringup --in-process``: they still talk over DDS topics);
+``--separate-processes`` starts one process per node instead (the deployment's process layout).
+Collected per run: each robot's node path, the capture time, whether robot 2 used edge (8,15),
+whether the ROS run took exactly the nodes the pure environment (``stage_planner.env``) gives for
+the same scenario, and one rosbag2 (MCAP) file. Output under ``--out``: ``runs.csv``, ``summary.md`` (the table),
 ``paths.png`` (Fig. 7 style: the map with every run's paths, one panel per edge status) and
 ``runs/<case>/bag/``.
 
-    stage-lab-demo [--policies 'policies/lab_demo/seed*.pt'] [--out out/lab_demo] [--jobs 3]
+    stage-lab-demo [--policies 'policies/lab_demo/seed*.pt'] [--out out/lab_demo] [--jobs 3] [--separate-processes]
 
 Scenario weights: the target prior (node 10: 0.6, node 16: 0.4) times the edge prior (p = 0.5),
 so a policy's weighted mean capture time over its 4 cases is its expected capture time on the map.
@@ -23,6 +25,7 @@ import glob
 import json
 import os
 import queue
+import shutil
 import subprocess
 import sys
 import time
@@ -59,6 +62,7 @@ class ReplayConfig:
     timeout: float = 90.0               # wall seconds per mission before it counts as failed
     domain_base: int = 150              # ROS_DOMAIN_ID of the first lane (lanes use base .. base+jobs-1)
     seed: int = 0                       # sim seed (the targets are stationary: only ties use it)
+    separate_processes: bool = False    # one process per node (default: one process per mission)
     argv: Tuple[str, ...] = ()          # the command line, for the report
 
     def validate(self) -> 'ReplayConfig':
@@ -149,6 +153,7 @@ def env_rollout(policy_spec: str, passable: bool, target: int, seed: int = 0) ->
 # --------------------------------------------------------------------------- one ROS mission
 def run_case(case: Case, cfg: ReplayConfig, domain: int) -> CaseResult:
     run_dir = os.path.join(cfg.out, 'runs', case.name)
+    shutil.rmtree(run_dir, ignore_errors=True)   # else a re-run's bag lands in bag_<time>/ next to the old bag/
     os.makedirs(run_dir, exist_ok=True)
     scen = os.path.join(run_dir, 'scenario.yaml')
     with open(scen, 'w', encoding='utf-8') as f:
@@ -159,6 +164,8 @@ def run_case(case: Case, cfg: ReplayConfig, domain: int) -> CaseResult:
     cmd = [sys.executable, '-m', 'stage_planner.bringup', '--map', MAP, '--policy', case.policy,
            '--scenario', scen, '--seed', str(cfg.seed), '--time-scale', str(cfg.time_scale),
            '--speed', str(cfg.speed), '--out', run_dir, '--timeout', str(cfg.timeout)]
+    if not cfg.separate_processes:
+        cmd.append('--in-process')
     t0 = time.monotonic()
     with open(os.path.join(run_dir, 'bringup.log'), 'w', encoding='utf-8') as log:
         proc = subprocess.run(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, timeout=cfg.timeout + 60)
@@ -264,7 +271,8 @@ def write_outputs(cfg: ReplayConfig, results: Sequence[CaseResult], optimum: flo
     per = summarise(results, optimum)
     lines = ['# Lab-demo replay (map lab_demo, vulnerable edge (8,15), full ROS 2 stack over DDS)', '',
              f'Command: `{" ".join(("stage-lab-demo",) + cfg.argv)}` (`./run_demo.sh` runs it with the defaults); machine: {describe()}; {len(results)} missions in {seconds:.0f} s '
-             f'(time scale {cfg.time_scale}, {cfg.jobs} at a time).', '',
+             f'(time scale {cfg.time_scale}, {cfg.jobs} at a time, '
+             f'{"one process per node" if cfg.separate_processes else "one process per mission"}).', '',
              f'Exact optimum of the lab map (stage-exact): **{optimum:.3f}** expected capture time.', '',
              '| policy | (8,15) | target | robot 1 path | robot 2 path | robot 2 used (8,15) | capture time | = pure env |',
              '| --- | --- | --- | --- | --- | --- | --- | --- |']
@@ -345,11 +353,14 @@ def parse_args(argv=None) -> ReplayConfig:
     ap.add_argument('--time-scale', type=float, default=d.time_scale, help=f'default {d.time_scale}')
     ap.add_argument('--timeout', type=float, default=d.timeout, help=f'wall s per mission (default {d.timeout})')
     ap.add_argument('--domain-base', type=int, default=d.domain_base, help=f'first ROS_DOMAIN_ID (default {d.domain_base})')
+    ap.add_argument('--separate-processes', action='store_true',
+                    help='start each node as its own process (default: one process per mission hosts all nodes)')
     a = ap.parse_args(argv)
     pols = a.policies if a.policies is not None else sorted(glob.glob(DEFAULT_POLICIES),
                                                              key=lambda p: (len(p), p))
     return ReplayConfig(policies=tuple(pols), out=a.out, jobs=a.jobs, time_scale=a.time_scale, timeout=a.timeout,
-                        domain_base=a.domain_base, argv=tuple(sys.argv[1:] if argv is None else argv))
+                        domain_base=a.domain_base, separate_processes=a.separate_processes,
+                        argv=tuple(sys.argv[1:] if argv is None else argv))
 
 
 def main(argv=None) -> int:

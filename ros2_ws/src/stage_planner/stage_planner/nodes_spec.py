@@ -102,12 +102,18 @@ def params_yaml(spec: NodeSpec) -> str:
     return yaml.safe_dump({'/**': {'ros__parameters': spec.params}}, sort_keys=True)
 
 
+def ros_args(spec: NodeSpec, params_file: str) -> List[str]:
+    """``--ros-args -r __node:=name [-r __ns:=/robot] [--params-file FILE]``: a node's process arguments,
+    or its ``cli_args`` when it shares a process with others (composed bringup)."""
+    args = ['--ros-args', '-r', f'__node:={spec.name}']
+    if spec.namespace:
+        args += ['-r', f'__ns:={spec.namespace}']
+    return args + (['--params-file', params_file] if params_file else [])
+
+
 def command(spec: NodeSpec, params_file: str, python: str) -> List[str]:
     """``python -m module --ros-args -r __node:=name [-r __ns:=/robot] --params-file FILE``."""
-    cmd = [python, '-m', spec.module, '--ros-args', '-r', f'__node:={spec.name}']
-    if spec.namespace:
-        cmd += ['-r', f'__ns:={spec.namespace}']
-    return cmd + ['--params-file', params_file]
+    return [python, '-m', spec.module] + ros_args(spec, params_file)
 
 
 def launch_description(arguments: Dict[str, str], specs_for):

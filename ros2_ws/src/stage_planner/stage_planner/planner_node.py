@@ -24,7 +24,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from stage_msgs_py.node_runner import run_node
+from stage_msgs_py.node_runner import NodeMain, run_node
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -105,8 +105,8 @@ class NavigateToPoseBackend(GoalBackend):
 
 
 class PlannerNode(Node):
-    def __init__(self):
-        super().__init__(NODE_NAME)
+    def __init__(self, **node_kwargs):
+        super().__init__(NODE_NAME, **node_kwargs)
         values = {}
         for name, default in field_defaults().items():
             try:
@@ -241,8 +241,8 @@ class PlannerNode(Node):
             pass
 
 
-def _build() -> 'PlannerNode':
-    node = PlannerNode()
+def _build(**node_kwargs) -> 'PlannerNode':
+    node = PlannerNode(**node_kwargs)
     node.start()
     return node
 
@@ -255,10 +255,13 @@ def _last_words(node: 'PlannerNode', executor) -> None:
                 executor.spin_once(timeout_sec=0.05)
 
 
+# SIGINT only ends the loop: the final alive=false RobotState still goes out on a valid context
+NODE_MAIN = NodeMain('stage-planner', _build, errors=(ConfigError,), graceful_sigint=True,
+                     before_destroy=_last_words)
+
+
 def main(argv: Optional[List[str]] = None) -> int:
-    # SIGINT only ends the loop: the final alive=false RobotState still goes out on a valid context
-    return run_node('stage-planner', _build, errors=(ConfigError,), argv=argv, graceful_sigint=True,
-                    before_destroy=_last_words)
+    return run_node(NODE_MAIN, argv)
 
 
 if __name__ == '__main__':

@@ -23,7 +23,7 @@ from typing import List, Optional
 
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
-from stage_msgs_py.node_runner import run_node
+from stage_msgs_py.node_runner import NodeMain, run_node
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_msgs.msg import ColorRGBA, String
@@ -131,8 +131,8 @@ def to_marker(d: dict, frame_id: str, stamp) -> Marker:
 class MapServer(Node):
     """Reads its :class:`MapServerConfig` parameters on construction; :meth:`serve` starts serving a map."""
 
-    def __init__(self):
-        super().__init__(NODE_NAME)
+    def __init__(self, **node_kwargs):
+        super().__init__(NODE_NAME, **node_kwargs)
         self.cfg = read_config(self)        # ConfigError on a bad parameter
         self.topo = None
         self.view: Optional[MapView] = None
@@ -181,8 +181,8 @@ class MapServer(Node):
         self.published += 1
 
 
-def _build() -> 'MapServer':
-    node = MapServer()
+def _build(**node_kwargs) -> 'MapServer':
+    node = MapServer(**node_kwargs)
     topo = node.load()                  # before any log line: a bad map prints exactly one line
     node.get_logger().info(f'config: {node.cfg}')
     node.serve(topo)
@@ -192,11 +192,17 @@ def _build() -> 'MapServer':
     return node
 
 
-def main(argv: Optional[List[str]] = None) -> int:
-    defaults = default_params_file()
+def _default_args() -> List[str]:
     # the shipped YAML first: any --params-file / -p given by the user comes later and wins
-    return run_node('topo-map-server', _build, errors=(ConfigError, MapError), argv=argv,
-                    extra_args=['--ros-args', '--params-file', defaults] if defaults else [])
+    defaults = default_params_file()
+    return ['--ros-args', '--params-file', defaults] if defaults else []
+
+
+NODE_MAIN = NodeMain('topo-map-server', _build, errors=(ConfigError, MapError), extra_args=_default_args)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    return run_node(NODE_MAIN, argv)
 
 
 if __name__ == '__main__':

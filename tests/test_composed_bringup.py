@@ -1,0 +1,86 @@
+"""``stage-bringup --in-process`` (stage_planner.composed_bringup): every node of a mission in one
+process over DDS. The lab-demo test checks its paths against the pure environment; here: the CLI
+contract (bad input: one line, exit 2, nothing written), each node's own parameters and namespace,
+wall timeout, SIGINT, and a node that cannot start."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCN = os.path.join(ROOT, 'sim_bridge', 'config', 'simple_blocked.yaml')
+
+
+def composed(args):
+    return [sys.executable, '-m', 'stage_planner.composed_bringup', *args]
+
+
+def last_record(out):
+    with open(os.path.join(out, 'episode.jsonl')) as f:
+        return json.loads([l for l in f if l.strip()][-1])
+
+
+@pytest.mark.parametrize('args, needle', [
+    (['--time-scale', '-1'], '--time-scale must be > 0'),
+    (['--time-scale', 'fast'], "argument --time-scale: invalid float value: 'fast'"),
+    (['--timeout', '0'], '--timeout must be > 0'),
+    (['--policy', '/nonexistent.pt'], "--policy: no such checkpoint file '/nonexistent.pt'"),
+    (['--map', 'no_such_map'], '--map'),
+    (['--bogus'], 'unrecognized arguments: --bogus'),
+])
+def test_bad_arguments_one_line_exit_2_nothing_written(args, needle, tmp_path):
+    out = tmp_path / 'out'
+    p = subprocess.run(composed(['--out', str(out), *args]), capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('stage-bringup: error:') and needle in lines[0], p.stderr
+    assert not out.exists()
+
+
+@pytest.mark.ros
+def test_wall_timeout_exit_1_each_node_has_its_own_parameters(tmp_path, ros_env):
+    out = str(tmp_path / 'out')
+    p = subprocess.run(composed(['--scenario', SCN, '--time-scale', '0.5', '--timeout', '5', '--out', out]),
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1 and 'stage-bringup: mission wall_timeout' in p.stderr, p.stderr[-2000:]
+    assert last_record(out)['event'] == 'end'           # the sim closed its episode log
+    assert os.path.isfile(os.path.join(out, 'bag', 'metadata.yaml'))
+    # names, namespaces and parameters as in the process bringup: nav_timeout_s = 20 / 0.5 s,
+    # the map server's defaults from its shipped YAML (publish_rate_hz 2.0)
+    for r in ('robot1', 'robot2'):
+        assert f"[{r}.stage_planner]: planner config: robot='{r}'" in p.stderr
+        assert f"state_file='{out}/state/{r}.json'" in p.stderr
+    assert 'nav_timeout_s=40.0' in p.stderr and 'time_scale=0.5' in p.stderr
+    assert "[map_server]: config: MapServerConfig(map='simple_case', publish_rate_hz=2.0" in p.stderr
+
+
+@pytest.mark.ros
+def test_sigint_stops_cleanly(tmp_path, ros_env):
+    out = str(tmp_path / 'out')
+    proc = subprocess.Popen(composed(['--scenario', SCN, '--time-scale', '0.5', '--out', out]),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    end = time.monotonic() + 60
+    while time.monotonic() < end and not os.path.isfile(os.path.join(out, 'episode.jsonl')):
+        time.sleep(0.1)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    text, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and 'mission interrupted' in text, text[-2000:]
+    assert last_record(out)['event'] == 'end'
+    assert os.path.isfile(os.path.join(out, 'bag', 'metadata.yaml'))
+    assert 'Traceback' not in text
+
+
+@pytest.mark.ros
+def test_node_that_cannot_start_fails_the_mission(tmp_path, ros_env):
+    bad = tmp_path / 'bad.pt'
+    bad.write_bytes(b'not a checkpoint')
+    p = subprocess.run(composed(['--policy', str(bad), '--out', str(tmp_path / 'out'), '--timeout', '30']),
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 1, p.stderr[-2000:]
+    assert any(l.startswith('stage-planner: ') for l in p.stderr.splitlines()), p.stderr[-2000:]
+    assert 'robot1/stage_planner failed to start' in p.stderr and 'Traceback' not in p.stderr
