@@ -86,6 +86,26 @@ class Critic(nn.Module):
         return self.f(z).squeeze(-1)
 
 
+    def max_q(self, team_feat, adj, lr_adj, positions, action_nodes, t, action_mask, max_joint: int = 4096):
+        """``[B]``: max of Q_tot over every valid joint action (``action_mask [B, N, A]``).
+
+        Enumerates the A^N joint actions (refused above ``max_joint``: a critic target for small
+        teams, e.g. the simple case and the lab demo)."""
+        h_t, h_act, psi = self.embed(team_feat, adj, lr_adj, positions, action_nodes, t)
+        B, N, A, H = h_act.shape
+        if A ** N > max_joint:
+            raise ValueError(f'max_q: {A}^{N} joint actions exceed {max_joint}')
+        combos = torch.cartesian_prod(*[torch.arange(A)] * N).view(-1, N)          # [C, N]
+        C = combos.shape[0]
+        rows = torch.arange(N).view(1, N)
+        h_next = h_act[:, rows, combos]                                              # [B, C, N, H]
+        ok = action_mask[:, rows, combos].all(-1)                                    # [B, C]
+        z = torch.cat([h_t.reshape(B, 1, N * H).expand(B, C, N * H), h_next.reshape(B, C, N * H),
+                       psi.view(B, 1, -1).expand(B, C, psi.shape[-1])], -1)
+        q = self.f(z).squeeze(-1)
+        return q.masked_fill(~ok, float('-inf')).max(-1).values
+
+
 def counterfactual_baseline(q_cf: torch.Tensor, log_probs: torch.Tensor) -> torch.Tensor:
     """Eq. 10: ``b[b, i] = sum_u pi_i(u) q_cf[b, i, u]``; invalid slots (log pi = -inf) add 0."""
     p = log_probs.exp()

@@ -293,6 +293,10 @@ class EnvConfig:
     swap_capture: bool = False      # also capture when a robot and the target swap nodes in one step
     horizon: Optional[int] = None   # T; None = the map's scenario.horizon
     delta: float = 0.0              # STAGE Eq. 5 threshold for the distance-drop sets
+    # Expected-capture mode (training only): the target is never caught; an episode runs until the
+    # belief has no mass left or t = T, and ``info['survival']`` gives P(not caught this step | not
+    # caught before). Needs a belief that is the exact posterior (stationary or matrix target).
+    expected_capture: bool = False
 
 
 @dataclass
@@ -345,6 +349,9 @@ class SearchEnv:
             raise ValueError(f'EnvConfig.horizon must be None or an integer >= 1, got {config.horizon!r}')
         self.topo, self.config = topo, config
         self.static = MapStatic.from_topo(topo)
+        if config.expected_capture and self.static.motion == MOTION_RANDOM_WALK:
+            raise ValueError('EnvConfig.expected_capture needs a stationary or matrix target: the belief '
+                             'of a random-walk target uses the team\'s knowledge, not the true graph')
         if config.horizon is not None:
             self.static.T = int(config.horizon)
         self.B = config.batch_size
@@ -374,7 +381,7 @@ class SearchEnv:
         self.knowledge = k = Knowledge(s, np.broadcast_to(starts, (B, s.N)), self.config.delta)
         self.reset_reveals = self._reveal(np.ones(B, bool))   # (episode, edge, passable) seen at t = 0
         k.observe_start()
-        self.captured = (k.positions == self.target[:, None]).any(axis=1)
+        self.captured = (k.positions == self.target[:, None]).any(axis=1) & (not self.config.expected_capture)
         self.done = self.captured.copy()
         self.capture_time = np.where(self.captured, 0, -1).astype(np.int64)
         self._cum_walk = self._true_walk_cdf() if s.motion == MOTION_RANDOM_WALK else None
@@ -440,7 +447,8 @@ class SearchEnv:
         Returns ``obs``, ``reward [B]`` float32 (-1 for episodes that moved, 0 otherwise),
         ``done [B]`` bool (copy), ``info`` with ``ended [B]`` (finished this step), ``captured [B]``
         (captured this step), ``capture_time [B]`` int64 (moves, T if uncaptured; -1 where not ended
-        this step) and ``reveals`` (list of (episode, edge row, passable) made this step).
+        this step) and ``reveals`` (list of (episode, edge row, passable) made this step); with
+        ``expected_capture`` also ``survival [B]`` (see :class:`EnvConfig`).
         """
         a = self.check_actions(actions)
         s, k = self.static, self.knowledge
@@ -454,15 +462,25 @@ class SearchEnv:
         if self.config.swap_capture:
             cap |= ((old_pos == self.target[:, None]) & (new_pos == old_target[:, None])).any(axis=1)
         cap &= live
+        info = {}
+        if self.config.expected_capture:
+            # P(caught now | not before) = predicted posterior mass on the robots' new nodes
+            pred = k._predict(k.belief, k.status)
+            hit = np.zeros((self.B, s.n), bool)
+            np.put_along_axis(hit, new_pos, True, axis=1)
+            info['survival'] = np.where(live, 1.0 - (pred * hit).sum(axis=1), 1.0)
+            cap[:] = False
         bi, ei = np.nonzero(k.reveal_candidates(live, new_pos))
         reveals = k.advance(new_pos, bi, ei, self.truth[bi, ei], live)   # same path as TeamKnowledge
         ended = live & (cap | (k.t >= s.T))
+        if self.config.expected_capture:
+            ended |= live & (k.belief.sum(axis=1) <= 1e-12)              # nothing left to find
         ct = np.where(ended, np.where(cap, k.t, s.T), -1).astype(np.int64)
         self.captured |= cap
         self.done |= ended
         self.capture_time = np.where(ended, ct, self.capture_time)
         reward = np.where(live, -1.0, 0.0).astype(np.float32)
-        info = {'ended': ended, 'captured': cap, 'capture_time': ct, 'reveals': reveals}
+        info.update(ended=ended, captured=cap, capture_time=ct, reveals=reveals)
         return k.observation(), reward, self.done.copy(), info
 
     def _move_target(self) -> np.ndarray:

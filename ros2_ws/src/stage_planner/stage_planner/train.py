@@ -106,17 +106,20 @@ def greedy_eval(topo, policy, episodes: int, seed: int, batch: int = 2000) -> Gr
 
 # --------------------------------------------------------------------------- actor loss
 def actor_loss(logp: torch.Tensor, actions: torch.Tensor, mask: torch.Tensor, adv: torch.Tensor,
-               beta: float, estimator: str = 'eq13') -> torch.Tensor:
+               beta: float, estimator: str = 'eq13', weight: Optional[torch.Tensor] = None) -> torch.Tensor:
     """Negative entropy-regularised policy-gradient surrogate (minimise it).
 
-    ``logp [S, N, A]`` masked log-probs, ``actions [S, N]``, ``adv [S, N]`` (no grad).
+    ``logp [S, N, A]`` masked log-probs, ``actions [S, N]``, ``adv [S, N]`` (no grad), optional
+    ``weight [S, 1]`` per-row weight (the probability the row is reached, ``expected_capture``).
     ``'eq13'``: ``-mean[(A - beta log pi(a)).detach() * log pi(a)]`` — Eq. 13 with the sampled action;
     ``'analytic'``: ``-mean[A log pi(a) + beta H(pi)]`` — same expected gradient, lower variance.
     """
     logp_a = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
     if estimator == 'eq13':
-        return -((adv - beta * logp_a).detach() * logp_a).mean()
-    return -(adv.detach() * logp_a + beta * masked_entropy(logp, mask)).mean()
+        per = (adv - beta * logp_a).detach() * logp_a
+    else:
+        per = adv.detach() * logp_a + beta * masked_entropy(logp, mask)
+    return -(per if weight is None else per * weight).mean()
 
 
 # --------------------------------------------------------------------------- trainer
@@ -126,13 +129,16 @@ class Trainer:
     def __init__(self, cfg: TrainConfig, topo):
         self.cfg, self.topo = cfg, topo
         torch.manual_seed(cfg.seed)
-        self.env = SearchEnv(topo, EnvConfig(batch_size=cfg.batch_episodes, seed=cfg.seed))
+        self.env = SearchEnv(topo, EnvConfig(batch_size=cfg.batch_episodes, seed=cfg.seed,
+                                             expected_capture=cfg.expected_capture))
         self.static = self.env.static
         self.actor, self.critic = build_models(cfg, self.static)
         self.target = copy.deepcopy(self.critic).requires_grad_(False)
         self.opt_a = torch.optim.Adam(_param_groups(self.actor, cfg.lr_actor, cfg.lr_encoder))
         self.opt_c = torch.optim.Adam(_param_groups(self.critic, cfg.lr_critic, cfg.lr_encoder))
         self.gen = torch.Generator().manual_seed(cfg.seed + 1)
+        self.np_rng = np.random.default_rng(cfg.seed + 2)
+        self.map_prior = self.static.prior.copy()                         # [E] the map's own priors
         self.info_bits = binary_entropy_bits(self.static.prior)          # [E]
         self.episodes_done = 0
 
@@ -140,11 +146,29 @@ class Trainer:
     def _view(self, obs):
         return blind_observation(self.static, obs) if self.cfg.structure_blind else obs
 
+    def exploring_prefix(self, B: int) -> np.ndarray:
+        """``[B]`` int: length of each episode's uniform-random prefix (exploring starts).
+
+        A fraction ``explore_frac`` of the episodes first take ``1..explore_max_steps`` (uniform)
+        uniformly random valid joint actions; their learning starts from the state reached (the
+        belief and knowledge stay exact, so it is a true state of the problem). Why: the
+        on-policy gradient only improves states the policy visits; a detour it has stopped taking
+        (robot 2's long route on simple_case) is never re-evaluated once entropy has annealed.
+        A broad restart distribution is the classical remedy (Monte Carlo exploring starts;
+        Kakade & Langford's restart distribution for conservative policy iteration).
+        """
+        cfg = self.cfg
+        k = self.np_rng.integers(1, cfg.explore_max_steps + 1, size=B)
+        return np.where(self.np_rng.random(B) < cfg.explore_frac, k, 0)
+
     @torch.no_grad()
     def rollout(self) -> Dict[str, torch.Tensor]:
-        """Returns a dict of ``[S, B, ...]`` tensors (S = steps until all B episodes ended)."""
+        """Returns a dict of ``[S, B, ...]`` tensors (S = steps until all B episodes ended);
+        ``learn [S, B]`` marks the live steps taken by the actor (not by an exploring prefix);
+        ``critic_row [S, B]`` adds each prefix's last step (critic-only data)."""
         env = self.env
         obs = env.reset()
+        prefix = self.exploring_prefix(env.B)
         steps: List[Dict[str, torch.Tensor]] = []
         while not env.done.all():
             live = torch.from_numpy(~env.done)
@@ -153,6 +177,10 @@ class Trainer:
                                 ot['action_nodes'], ot['action_mask'], ot['positions'], ot['t'])
             probs = torch.softmax(logits, -1)
             B, N, A = probs.shape
+            explore = torch.from_numpy(prefix > len(steps))            # [B] still in the random prefix
+            if explore.any():   # exploring starts: uniform over the valid actions (same mask)
+                uni = ot['action_mask'].float()
+                probs = torch.where(explore[:, None, None], uni / uni.sum(-1, keepdim=True), probs)
             a = torch.multinomial(probs.view(B * N, A), 1, generator=self.gen).view(B, N)
             obs, rew, _, info = env.step(a.numpy())
             r_info = np.zeros(B)
@@ -160,12 +188,24 @@ class Trainer:
                 r_info[b] += self.info_bits[e]
             ot['actions'] = a
             ot['live'] = live
+            ot['learn'] = live & ~explore
+            # the prefix's last step: its action is random but every later one is the actor's, so
+            # its return is a sample of Q^pi(s, a) for an action the actor may never take
+            ot['critic_row'] = live & torch.from_numpy(prefix <= len(steps) + 1)
             ot['reward'] = torch.from_numpy(rew.astype(np.float32))
             ot['r_info'] = torch.from_numpy(r_info.astype(np.float32))
+            ot['survival'] = torch.from_numpy(info['survival'].astype(np.float32)) if 'survival' in info \
+                else torch.ones(B)
             steps.append(ot)
         self.episodes_done += env.B
         out = {k: torch.stack([s[k] for s in steps]) for k in steps[0]}
-        out['capture_time'] = torch.from_numpy(env.capture_time.astype(np.float32))
+        # alive [S, B]: P(the step is reached uncaught) -- 1 on live steps unless expected_capture
+        surv = out['survival']
+        out['alive'] = torch.cumprod(torch.cat([torch.ones(1, env.B), surv[:-1]]), 0) * out['live']
+        if self.cfg.expected_capture:   # E[capture time] of each episode (its edges, its moves)
+            out['capture_time'] = out['alive'].sum(0)
+        else:
+            out['capture_time'] = torch.from_numpy(env.capture_time.astype(np.float32))
         return out
 
     # ---- learning -------------------------------------------------------
@@ -181,17 +221,23 @@ class Trainer:
                               f['t'], f['actions'])
 
     def td_targets(self, ro, f, idx) -> torch.Tensor:
-        """TD targets of the live rows ``idx`` (Eq. 9, or TD(lambda) with ``td_lambda > 0``)."""
+        """TD targets of the critic rows ``idx`` (Eq. 9, or TD(lambda) with ``td_lambda > 0``).
+        A critic row is never followed by a prefix row, so the bootstrap rows are in ``idx``."""
         cfg = self.cfg
         S, B = ro['live'].shape
         live = ro['live'].float()
         r = cfg.reward_scale * (ro['reward'] + cfg.info_weight() * ro['r_info']) * live
         with torch.no_grad():
             q = torch.zeros(S * B)
-            q[idx] = self._critic_q(self.target, f)
+            if cfg.critic_target == 'joint_max':   # value of the best joint action, not the one taken
+                q[idx] = self.target.max_q(f['team_feat'], f['adj'], f['lr_adj'], f['positions'],
+                                           f['action_nodes'], f['t'], f['action_mask'])
+            else:
+                q[idx] = self._critic_q(self.target, f)
             q = q.view(S, B)
         cont = torch.zeros(S, B)
         cont[:-1] = live[1:]                          # next state exists and is not terminal
+        cont = cont * ro['survival']                  # and the target was not caught (expected_capture)
         boot = torch.zeros(S, B)
         boot[:-1] = q[1:]
         if cfg.td_lambda <= 0:
@@ -204,10 +250,21 @@ class Trainer:
                 y[t] = g
         return y.flatten()[idx]
 
+    def set_curriculum(self, k: int) -> None:
+        """Passability curriculum: every vulnerable edge's prior is ``cfg.curriculum_prior(k, p)``
+        at update ``k`` (truth sampling, observation and belief all use it, so each batch is a
+        consistent problem; the map's own priors from the curriculum's end on)."""
+        s = self.static
+        prior = np.where(s.vulnerable, self.cfg.curriculum_prior(k, self.map_prior), self.map_prior)
+        if not np.array_equal(prior, s.prior):
+            s.prior[:] = prior
+            self.info_bits = binary_entropy_bits(s.prior)
+
     def update(self, k: int) -> Dict[str, float]:
         cfg = self.cfg
+        self.set_curriculum(k)
         ro = self.rollout()
-        idx = ro['live'].flatten().nonzero().squeeze(-1)
+        idx = ro['critic_row'].flatten().nonzero().squeeze(-1)
         f = self._flat(ro, idx)
         # ---- critic (target computed once per update from the Polyak target critic)
         y = self.td_targets(ro, f, idx)
@@ -225,7 +282,11 @@ class Trainer:
         stats = {'critic_loss': float(c_loss.detach()), 'capture_time': float(ro['capture_time'].mean())}
         if k < cfg.critic_warmup:
             return stats
-        # ---- actor
+        # ---- actor (its own steps only: a prefix action was not drawn from pi)
+        sel = ro['learn'].flatten()[idx]
+        if not sel.all():
+            f = {kk: v[sel] for kk, v in f.items()}
+            y = y[sel]
         beta = cfg.beta(k)
         logits = self.actor(f['team_feat'], f['self_feat'], f['adj'], f['lr_adj'], f['action_nodes'],
                             f['action_mask'], f['positions'], f['t'])
@@ -234,6 +295,8 @@ class Trainer:
             q_cf = self.critic.counterfactual_q(f['team_feat'], f['adj'], f['lr_adj'], f['positions'],
                                                 f['action_nodes'], f['t'], f['actions'])
             q_a = q_cf.gather(-1, f['actions'].unsqueeze(-1)).squeeze(-1)     # [SB, N]
+            if cfg.return_advantage:   # the sampled TD(lambda) return stands in for Q(s, a)
+                q_a = y.unsqueeze(-1).expand_as(q_a)
             m = torch.ones_like(q_a, dtype=torch.bool)
             if cfg.counterfactual:
                 adv = q_a - counterfactual_baseline(q_cf, logp)
@@ -243,7 +306,12 @@ class Trainer:
                 adv = q_a
                 if cfg.normalize_adv:
                     adv = adv / (adv[m].std() + 1e-6)
-        a_loss = actor_loss(logp, f['actions'], f['action_mask'], adv, beta, cfg.entropy_estimator)
+        w = None
+        if cfg.expected_capture:   # each step counts with the probability that it is reached
+            w = ro['alive'].flatten()[idx]
+            w = w[sel] if not sel.all() else w
+            w = (w / w.mean().clamp_min(1e-9)).unsqueeze(-1)
+        a_loss = actor_loss(logp, f['actions'], f['action_mask'], adv, beta, cfg.entropy_estimator, w)
         self.opt_a.zero_grad()
         a_loss.backward()
         nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)

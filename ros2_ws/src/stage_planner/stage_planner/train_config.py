@@ -45,13 +45,17 @@ class TrainConfig:
     reward_scale: float = 0.1         # r~ is multiplied by this before learning (Q ~ O(1))
     lambda_info: float = 0.05         # lambda: weight of r_info in r~ = r + lambda r_info
     info_reward: bool = True          # False: lambda_info treated as 0
+    expected_capture: bool = False    # Rao-Blackwellised rollouts: the target is never sampled into a capture; each step's
+                                      # continuation is P(not caught) from the exact posterior (stationary/matrix targets only)
     # ---- critic (Eq. 9)
     critic_steps: int = 2             # critic gradient steps per update (each on the full batch)
     td_lambda: float = 0.8            # 0: one-step TD (Eq. 9, SARSA next action); >0: TD(lambda) target (faster value propagation)
+    critic_target: str = 'sarsa'      # bootstrap with Q(s', a' taken) ('sarsa', Eq. 9) or max over joint a' ('joint_max', small teams)
     target_tau: float = 0.1           # Polyak rate of the target critic used in the TD target
     critic_warmup: int = 5            # updates at the start that train the critic only
     # ---- actor (Eqs. 10-13)
     counterfactual: bool = True       # Eq. 10 baseline; False: A = Q_tot(s, a) (no baseline)
+    return_advantage: bool = False    # A_i = G^lambda_t - baseline (the critic's TD(lambda) target instead of Q(s, a); baseline still Eq. 10)
     entropy_reg: bool = True          # Eq. 13 term -beta log pi; False: beta = 0
     beta_start: float = 0.5           # entropy coefficient at update 0 (advantages are standardised)
     beta_end: float = 0.02            # entropy coefficient after the anneal
@@ -59,6 +63,11 @@ class TrainConfig:
     anneal_fraction: float = 0.9      # fraction of the updates over which beta is annealed
     entropy_estimator: str = 'eq13'   # 'eq13': sampled (A - beta log pi) grad log pi; 'analytic': A grad log pi + beta grad H
     normalize_adv: bool = True        # standardise advantages over the batch
+    # ---- exploration
+    explore_frac: float = 0.0         # fraction of each batch's episodes that begin with a uniform-random prefix (exploring starts; 0: off)
+    explore_max_steps: int = 6        # such a prefix lasts 1..explore_max_steps steps (uniform); those steps are not learned from
+    curriculum_p_start: Optional[float] = None  # passability curriculum: vulnerable priors start here and ramp linearly to the map's (None: off)
+    curriculum_fraction: float = 0.5  # fraction of the updates the curriculum ramp lasts
     # ---- model
     hidden: int = 32                  # node embedding width H
     heads: int = 2                    # attention heads (2: half the attention cost of 4, same result on simple_case)
@@ -85,6 +94,14 @@ class TrainConfig:
         f = min(1.0, update / span)
         return self.beta_start + f * (self.beta_end - self.beta_start)
 
+    def curriculum_prior(self, update: int, prior):
+        """Vulnerable-edge prior used at ``update`` (``prior``: the map's, scalar or array)."""
+        if self.curriculum_p_start is None:
+            return prior
+        span = max(1, int(self.curriculum_fraction * self.updates))
+        f = min(1.0, update / span)
+        return self.curriculum_p_start + f * (prior - self.curriculum_p_start)
+
     def info_weight(self) -> float:
         return self.lambda_info if self.info_reward else 0.0
 
@@ -108,8 +125,14 @@ class TrainConfig:
             (0.0 < self.gamma <= 1.0, 'gamma must be in (0, 1]'),
             (0.0 <= self.td_lambda <= 1.0, 'td_lambda must be in [0, 1]'),
             (0.0 < self.target_tau <= 1.0, 'target_tau must be in (0, 1]'),
+            (0.0 <= self.explore_frac <= 1.0, 'explore_frac must be in [0, 1]'),
+            (self.explore_max_steps >= 1, 'explore_max_steps must be >= 1'),
+            (self.curriculum_p_start is None or 0.0 <= self.curriculum_p_start <= 1.0,
+             'curriculum_p_start must be in [0, 1] or null'),
+            (0.0 < self.curriculum_fraction <= 1.0, 'curriculum_fraction must be in (0, 1]'),
             (self.hidden % self.heads == 0, 'hidden must be divisible by heads'),
             (self.entropy_estimator in ('eq13', 'analytic'), "entropy_estimator must be 'eq13' or 'analytic'"),
+            (self.critic_target in ('sarsa', 'joint_max'), "critic_target must be 'sarsa' or 'joint_max'"),
             (self.ablation in ABLATIONS, f'ablation must be one of {", ".join(ABLATIONS)}'),
             (min(self.lr_actor, self.lr_critic, self.lr_encoder) > 0, 'learning rates must be > 0'),
             (self.eval_every >= 1 and self.eval_episodes >= 1, 'eval_every and eval_episodes must be >= 1'),
@@ -144,6 +167,9 @@ class TrainConfig:
             default = getattr(base, k)
             if isinstance(default, bool) and not isinstance(v, bool):
                 raise ConfigError(f'{source}: {k} must be true/false, got {v!r}')
+            if known[k].type == 'Optional[float]' and v is not None and (
+                    isinstance(v, bool) or not isinstance(v, (int, float))):
+                raise ConfigError(f'{source}: {k} must be a number or null, got {v!r}')
             if isinstance(default, (int, float)) and not isinstance(default, bool) and v is not None:
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
                     raise ConfigError(f'{source}: {k} must be a number, got {v!r}')

@@ -1,0 +1,148 @@
+"""The trainer's named tricks: exploring starts, passability curriculum, expected-capture
+(Rao-Blackwellised) rollouts and the joint-max critic target -- each against a hand-worked or
+brute-force value, plus their config refusals."""
+import itertools
+
+import numpy as np
+import pytest
+import torch
+
+from topo_map.loader import ScenarioOverrides, load_map
+from stage_planner.env import EnvConfig, Scenario, SearchEnv
+from stage_planner.learned_policy import obs_tensors
+from stage_planner.train import Trainer, build_models
+from stage_planner.train_config import ConfigError, TrainConfig
+
+
+@pytest.fixture(scope='module')
+def simple():
+    return load_map('simple_case', ScenarioOverrides(passable_prob=0.5))
+
+
+def _slot(obs, robot, node_dense):
+    return list(obs.action_nodes[0, robot]).index(node_dense)
+
+
+def _drive(topo, env, obs, plan):
+    """Step B = 1 episode along ``plan`` = [(r1 node id, r2 node id), ...]; returns survivals."""
+    surv = []
+    for a, b in plan:
+        act = np.array([[_slot(obs, 0, topo.index(a)), _slot(obs, 1, topo.index(b))]])
+        obs, _, _, info = env.step(act)
+        surv.append(float(info['survival'][0]))
+        if env.done.all():
+            break
+    return obs, surv
+
+
+def test_expected_capture_survival_hand_worked(simple):
+    # prior 0.6 at node 7, 0.4 at node 17; robot 1 reaches 7 at t = 2, robot 2 reaches 17 at t = 11
+    long_route = [5, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]
+    r1 = [6, 7] + [7] * 9
+    env = SearchEnv(simple, EnvConfig(batch_size=1, expected_capture=True))
+    obs = env.reset(Scenario.from_ids(simple, blocked=[(3, 16)], target=7, seed=0))
+    obs, surv = _drive(simple, env, obs, list(zip(r1, long_route)))
+    assert surv[0] == pytest.approx(1.0) and surv[1] == pytest.approx(0.4)   # 7 found empty w.p. 0.4
+    assert all(s == pytest.approx(1.0) for s in surv[2:10]) and surv[10] == pytest.approx(0.0)
+    assert env.done.all() and not env.captured.any()      # the target at 7 was never "caught"
+    alive = np.cumprod([1.0] + surv[:-1])
+    assert alive.sum() == pytest.approx(0.6 * 2 + 0.4 * 11)   # = E[capture time] of this plan
+
+
+def test_expected_capture_matches_sampled_mean(simple):
+    """Sum of alive probabilities == the sampled mean capture time of the same fixed plan."""
+    plan = list(zip([6, 7, 6, 3, 16, 17], [5, 8, 9, 10, 11, 12]))
+    env = SearchEnv(simple, EnvConfig(batch_size=1, expected_capture=True))
+    rb = []
+    for ok in (True, False):
+        obs = env.reset(Scenario.from_ids(simple, passable=[(3, 16)] if ok else [],
+                                          blocked=[] if ok else [(3, 16)], seed=0))
+        if not ok:   # robot 1 cannot cross a blocked edge: it waits at 3
+            plan_b = list(zip([6, 7, 6, 3, 3, 3, 3, 3, 3, 3, 3], [5, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]))
+            _, surv = _drive(simple, env, obs, plan_b)
+        else:
+            _, surv = _drive(simple, env, obs, plan)
+        rb.append(np.cumprod([1.0] + surv[:-1]).sum())
+    # passable: 0.6 * 2 + 0.4 * 6; blocked: 0.6 * 2 + 0.4 * 11 (hand-worked)
+    assert rb == pytest.approx([3.6, 5.6])
+
+
+def test_expected_capture_refused_for_random_walk_target():
+    topo = load_map('office')
+    with pytest.raises(ValueError, match='stationary or matrix'):
+        SearchEnv(topo, EnvConfig(batch_size=2, expected_capture=True))
+
+
+def test_exploring_prefix_rows(simple):
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=16, explore_frac=1.0, explore_max_steps=1)
+    tr = Trainer(cfg, simple)
+    ro = tr.rollout()
+    assert not ro['learn'][0].any()                      # step 0 of every episode is the random prefix
+    assert torch.equal(ro['critic_row'][0], ro['live'][0])   # ... and it is a critic row
+    assert torch.equal(ro['learn'][1:], ro['live'][1:])
+    lens = Trainer(TrainConfig(explore_frac=0.5, explore_max_steps=3), simple).exploring_prefix(4000)
+    assert set(np.unique(lens)) == {0, 1, 2, 3}
+    assert abs((lens == 0).mean() - 0.5) < 0.05
+    assert (Trainer(TrainConfig(), simple).exploring_prefix(100) == 0).all()   # default: off
+
+
+def test_curriculum_ramp(simple):
+    cfg = TrainConfig(passable_prob=0.5, updates=100, curriculum_p_start=0.1, curriculum_fraction=0.5)
+    assert cfg.curriculum_prior(0, 0.5) == pytest.approx(0.1)
+    assert cfg.curriculum_prior(25, 0.5) == pytest.approx(0.3)
+    assert cfg.curriculum_prior(50, 0.5) == pytest.approx(0.5) == cfg.curriculum_prior(99, 0.5)
+    assert TrainConfig().curriculum_prior(0, 0.5) == 0.5
+    tr = Trainer(cfg, simple)
+    vul = tr.static.vulnerable
+    tr.set_curriculum(0)
+    assert np.allclose(tr.static.prior[vul], 0.1) and np.allclose(tr.static.prior[~vul], 1.0)
+    tr.set_curriculum(60)
+    assert np.allclose(tr.static.prior, tr.map_prior)
+
+
+def test_max_q_is_brute_force_max(simple):
+    torch.manual_seed(0)
+    _, critic = build_models(TrainConfig(), SearchEnv(simple, EnvConfig(batch_size=1)).static)
+    env = SearchEnv(simple, EnvConfig(batch_size=3, seed=1))
+    obs = env.reset()
+    ot = obs_tensors(obs)
+    args = (ot['team_feat'], ot['adj'], ot['lr_adj'], ot['positions'], ot['action_nodes'], ot['t'])
+    with torch.no_grad():
+        got = critic.max_q(*args, ot['action_mask'])
+        A = ot['action_mask'].shape[-1]
+        for b in range(3):
+            best = -float('inf')
+            for a in itertools.product(range(A), repeat=2):
+                if all(ot['action_mask'][b, i, a[i]] for i in range(2)):
+                    one = tuple(x[b:b + 1] for x in args)
+                    best = max(best, float(critic.q_value(*one, torch.tensor([a]))))
+            assert float(got[b]) == pytest.approx(best, abs=1e-5)
+        with pytest.raises(ValueError, match='joint actions exceed'):
+            critic.max_q(*args, ot['action_mask'], max_joint=4)
+
+
+@pytest.mark.parametrize('field, value, words', [
+    ('explore_frac', 1.5, 'explore_frac'),
+    ('explore_max_steps', 0, 'explore_max_steps'),
+    ('curriculum_p_start', 2.0, 'curriculum_p_start'),
+    ('curriculum_fraction', 0.0, 'curriculum_fraction'),
+    ('critic_target', 'bogus', 'critic_target'),
+])
+def test_trick_fields_validated(field, value, words):
+    with pytest.raises(ConfigError, match=words):
+        TrainConfig.from_dict({field: value}).validate()
+
+
+def test_optional_float_field_must_be_number():
+    with pytest.raises(ConfigError, match='curriculum_p_start must be a number or null'):
+        TrainConfig.from_dict({'curriculum_p_start': 'low'})
+
+
+def test_all_tricks_train_smoke(simple):
+    """Two updates with every trick on run end to end (shapes and code paths, not quality)."""
+    cfg = TrainConfig(passable_prob=0.5, updates=2, batch_episodes=8, critic_warmup=0, explore_frac=0.5,
+                      curriculum_p_start=0.1, expected_capture=True, critic_target='joint_max')
+    tr = Trainer(cfg, simple)
+    for k in range(2):
+        st = tr.update(k)
+        assert np.isfinite(st['critic_loss']) and np.isfinite(st['actor_loss'])
