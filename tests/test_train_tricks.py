@@ -127,6 +127,7 @@ def test_max_q_is_brute_force_max(simple):
     ('curriculum_p_start', 2.0, 'curriculum_p_start'),
     ('curriculum_fraction', 0.0, 'curriculum_fraction'),
     ('critic_target', 'bogus', 'critic_target'),
+    ('explore_mode', 'bogus', 'explore_mode'),
 ])
 def test_trick_fields_validated(field, value, words):
     with pytest.raises(ConfigError, match=words):
@@ -141,8 +142,33 @@ def test_optional_float_field_must_be_number():
 def test_all_tricks_train_smoke(simple):
     """Two updates with every trick on run end to end (shapes and code paths, not quality)."""
     cfg = TrainConfig(passable_prob=0.5, updates=2, batch_episodes=8, critic_warmup=0, explore_frac=0.5,
-                      curriculum_p_start=0.1, expected_capture=True, critic_target='joint_max')
+                      curriculum_p_start=0.1, expected_capture=True, critic_target='joint_max',
+                      explore_mode='goal')
     tr = Trainer(cfg, simple)
     for k in range(2):
         st = tr.update(k)
         assert np.isfinite(st['critic_loss']) and np.isfinite(st['actor_loss'])
+
+
+def test_goal_exploration_walks_shortest_path(simple):
+    tr = Trainer(TrainConfig(passable_prob=0.5, explore_mode='goal'), simple)
+    env = SearchEnv(simple, EnvConfig(batch_size=1))
+    obs = env.reset(Scenario.from_ids(simple, blocked=[(3, 16)], seed=0))
+    actor = torch.full((1, 2, simple_A(obs)), 0.25)
+    goals = np.array([[simple.index(7), -1]])
+    p = tr._explore_probs(obs, goals, actor)
+    nodes = [simple.node_ids[int(u)] for u in obs.action_nodes[0, 0]]
+    assert p[0, 0, nodes.index(6)] == 1.0                  # 1 -> 6 -> 7 is the only shortest path
+    assert torch.equal(p[0, 1], actor[0, 1])               # no goal: the actor's distribution
+    goals = np.array([[simple.index(1), simple.index(17)]])   # robot 1 is at its goal: stays
+    p = tr._explore_probs(obs, goals, actor)
+    assert p[0, 0, 0] == 1.0
+    nodes2 = [simple.node_ids[int(u)] for u in obs.action_nodes[0, 1]]
+    assert p[0, 1, nodes2.index(5)] == 1.0                 # 2 -> 5 -> 8 ... (3-16 blocked)
+    uni = Trainer(TrainConfig(passable_prob=0.5), simple)._explore_probs(obs, goals, actor)
+    m = torch.from_numpy(obs.action_mask).float()
+    assert torch.allclose(uni, m / m.sum(-1, keepdim=True))
+
+
+def simple_A(obs):
+    return obs.action_mask.shape[-1]

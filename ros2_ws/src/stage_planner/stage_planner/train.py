@@ -161,6 +161,26 @@ class Trainer:
         k = self.np_rng.integers(1, cfg.explore_max_steps + 1, size=B)
         return np.where(self.np_rng.random(B) < cfg.explore_frac, k, 0)
 
+    def _explore_probs(self, obs, goals: np.ndarray, actor_probs: torch.Tensor) -> torch.Tensor:
+        """``[B, N, A]`` action distribution of the exploring prefix.
+
+        'uniform': uniform over the valid actions. 'goal': a robot with a goal (``goals >= 0``) takes
+        a next hop on a shortest path of G_t towards it (uniform among ties; stays once there;
+        uniform if unreachable), the others keep the actor's distribution -- so one robot makes a
+        consistent multi-step detour while its teammates act as usual."""
+        mask = torch.from_numpy(obs.action_mask).float()
+        uni = mask / mask.sum(-1, keepdim=True)
+        if self.cfg.explore_mode == 'uniform':
+            return uni
+        B, N, A = mask.shape
+        g = np.maximum(goals, 0)
+        d = obs.dist[np.arange(B)[:, None, None], obs.action_nodes, g[:, :, None]]   # [B, N, A] hops to goal
+        d = np.where(obs.action_mask, d, np.inf)
+        best = d.min(-1, keepdims=True)
+        near = torch.from_numpy((d == best) & np.isfinite(best)).float()
+        to_goal = torch.where(near.sum(-1, keepdim=True) > 0, near / near.sum(-1, keepdim=True).clamp_min(1), uni)
+        return torch.where(torch.from_numpy(goals >= 0)[..., None], to_goal, actor_probs)
+
     @torch.no_grad()
     def rollout(self) -> Dict[str, torch.Tensor]:
         """Returns a dict of ``[S, B, ...]`` tensors (S = steps until all B episodes ended);
@@ -169,6 +189,9 @@ class Trainer:
         env = self.env
         obs = env.reset()
         prefix = self.exploring_prefix(env.B)
+        s = self.static
+        # 'goal' exploration: each robot heads for its own random node, or (-1) follows the actor
+        goals = np.where(self.np_rng.random((env.B, s.N)) < 0.5, self.np_rng.integers(0, s.n, (env.B, s.N)), -1)
         steps: List[Dict[str, torch.Tensor]] = []
         while not env.done.all():
             live = torch.from_numpy(~env.done)
@@ -178,9 +201,8 @@ class Trainer:
             probs = torch.softmax(logits, -1)
             B, N, A = probs.shape
             explore = torch.from_numpy(prefix > len(steps))            # [B] still in the random prefix
-            if explore.any():   # exploring starts: uniform over the valid actions (same mask)
-                uni = ot['action_mask'].float()
-                probs = torch.where(explore[:, None, None], uni / uni.sum(-1, keepdim=True), probs)
+            if explore.any():
+                probs = torch.where(explore[:, None, None], self._explore_probs(obs, goals, probs), probs)
             a = torch.multinomial(probs.view(B * N, A), 1, generator=self.gen).view(B, N)
             obs, rew, _, info = env.step(a.numpy())
             r_info = np.zeros(B)

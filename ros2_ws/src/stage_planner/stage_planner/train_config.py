@@ -65,6 +65,7 @@ class TrainConfig:
     normalize_adv: bool = True        # standardise advantages over the batch
     # ---- exploration
     explore_frac: float = 0.0         # fraction of each batch's episodes that begin with a uniform-random prefix (exploring starts; 0: off)
+    explore_mode: str = 'uniform'     # prefix actions: 'uniform' random valid actions, or 'goal' (a robot w.p. 1/2 walks a shortest path to a random node, the others follow the actor)
     explore_max_steps: int = 6        # such a prefix lasts 1..explore_max_steps steps (uniform); those steps are not learned from
     curriculum_p_start: Optional[float] = None  # passability curriculum: vulnerable priors start here and ramp linearly to the map's (None: off)
     curriculum_fraction: float = 0.5  # fraction of the updates the curriculum ramp lasts
@@ -133,6 +134,7 @@ class TrainConfig:
             (self.hidden % self.heads == 0, 'hidden must be divisible by heads'),
             (self.entropy_estimator in ('eq13', 'analytic'), "entropy_estimator must be 'eq13' or 'analytic'"),
             (self.critic_target in ('sarsa', 'joint_max'), "critic_target must be 'sarsa' or 'joint_max'"),
+            (self.explore_mode in ('uniform', 'goal'), "explore_mode must be 'uniform' or 'goal'"),
             (self.ablation in ABLATIONS, f'ablation must be one of {", ".join(ABLATIONS)}'),
             (min(self.lr_actor, self.lr_critic, self.lr_encoder) > 0, 'learning rates must be > 0'),
             (self.eval_every >= 1 and self.eval_episodes >= 1, 'eval_every and eval_episodes must be >= 1'),
