@@ -14,7 +14,7 @@
 (c) sim_bridge real-time factor with 5 robots: the pure ``sim_bridge.sim_core.SimCore`` driven
     in-process by the optimistic planner through ``TeamKnowledge`` (goals -> ``advance(dt)`` at the
     sim node's odometry rate -> ``RobotState`` -> team step), i.e. simulated seconds per wall second of
-    the core + planner compute, WITHOUT DDS (the ROS sim_node's own RTF is not measured here).
+    the core + planner compute, WITHOUT DDS (the ROS sim_node over DDS: scripts/bench_sim_rtf.py).
 
     nice -n 10 python scripts/bench_speed.py [--out results] [--reps 50] [--batch 256] [--quick]
 """
@@ -335,7 +335,8 @@ def write_md(res: dict, path: str) -> None:
         L.append(f'- {s["what"]}, {s["map"]}, odometry tick {1 / s["odom_rate_hz"]:.3f} s, speed '
                  f'{s["speed_m_per_s"]} m/s: {s["sim_s"]:.0f} simulated s in {s["wall_s"]:.2f} wall s over '
                  f'{len(s["episodes"])} episodes ({s["team_steps"]} team steps, {s["ticks"]} ticks): '
-                 f'**RTF {s["real_time_factor"]:.0f}x**. The ROS sim_node (DDS, timers) is NOT measured here.')
+                 f'**RTF {s["real_time_factor"]:.0f}x**. The ROS sim_node over DDS (5 planners, map server, timers) '
+                 'is measured by `scripts/bench_sim_rtf.py`: `sim_rtf.md`.')
     else:
         L.append(f'- not measured: {s.get("reason")}')
     with open(path, 'w') as f:

@@ -122,6 +122,19 @@ def test_team_step_waits_for_all_and_captures(topo):
     assert sim.node_sequence() == [[1, 2], [6, 5]]
 
 
+def test_log_records_carry_sim_and_wall_time(topo):
+    """Every episode-log record: sim_time = simulated seconds advanced, wall_time = the ``now`` given."""
+    sim = SimCore(topo, scenario_from_dict({'target_start': 17}, topo), SimConfig(), now=100.0)
+    sim.advance(0.5)
+    sim.advance(1.25)
+    sim.on_robot_state(state('robot1', 6, 1), 101.0)
+    sim.on_robot_state(state('robot2', 5, 1), 102.5)
+    start, step1 = sim.log
+    assert (start['sim_time'], start['wall_time']) == (0.0, 100.0)
+    assert step1['step'] == 1 and step1['sim_time'] == pytest.approx(1.75) and step1['wall_time'] == 102.5
+    assert {'step', 'robots', 'target', 'reveals', 'captured', 'truth'} <= set(start)   # old fields kept
+
+
 def test_silent_robot_counted_gone_stays_put(topo):
     sim = SimCore(topo, scenario_from_dict({'target_start': 7}, topo), SimConfig(robot_timeout_s=2.0), now=0.0)
     sim.on_robot_state(state('robot1', 6, 1), 0.5)

@@ -15,6 +15,8 @@
   RNG and capture is decided exactly as in :mod:`stage_planner.env`, so for the same scenario and
   seed the node sequence equals the pure rollout's. Capture -> TargetFound + MissionStatus.
 * Time: the sim clock runs ``time_scale`` x wall time (the node multiplies wall dt); no /clock.
+  Every episode-log record carries ``sim_time`` (simulated seconds advanced so far, the sum of the
+  ``advance`` dts) and ``wall_time`` (the ``now`` it was made at: wall seconds in the node).
 """
 from __future__ import annotations
 
@@ -173,7 +175,8 @@ class SimCore:
         self.captor: Optional[str] = None
         if self.state == 'captured':
             self.captor = self._captor()
-        self.log: List[dict] = [self._log_record([], start=True)]
+        self.sim_time = 0.0                                        # simulated seconds advanced (sum of dts)
+        self.log: List[dict] = [self._log_record([], now, start=True)]
         self.t = 0
 
     # ---------------------------------------------------------------- helpers
@@ -191,13 +194,14 @@ class SimCore:
                 return name
         return self.names[0]
 
-    def _log_record(self, reveals, start=False) -> dict:
+    def _log_record(self, reveals, now: float, start=False) -> dict:
         k = self.env.knowledge
         rec = {'step': int(k.t[0]), 'robots': {n: self.nid(int(v)) for n, v in zip(self.names, k.positions[0])},
                'target': self.nid(self.target),
                'reveals': [[self.nid(int(self.static.pairs[e, 0])), self.nid(int(self.static.pairs[e, 1])), bool(ok)]
                            for _, e, ok in reveals],
-               'captured': self.state == 'captured'}
+               'captured': self.state == 'captured',
+               'sim_time': round(self.sim_time, 6), 'wall_time': round(float(now), 6)}
         if start:
             rec['truth'] = {f'{self.nid(int(a))}-{self.nid(int(b))}': bool(self.physical[k_])
                             for k_, (a, b) in enumerate(self.static.pairs)
@@ -230,6 +234,7 @@ class SimCore:
         arrived = []
         if self.state != 'running':
             return arrived
+        self.sim_time += dt
         for r in self.robots.values():
             if r.blocked:
                 continue      # stays at the start of the blocked edge
@@ -317,7 +322,7 @@ class SimCore:
                 self.captor = self._captor()
             elif done[0]:
                 self.state = 'timeout'
-            self.log.append(self._log_record(info['reveals']))
+            self.log.append(self._log_record(info['reveals'], now))
             self.t = int(self.env.knowledge.t[0])
             if self.state == 'captured':
                 out.append(TargetFound(robot=self.captor, node=self.nid(self.target), stamp=max(now, 0.0)))

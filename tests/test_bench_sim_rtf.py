@@ -1,0 +1,54 @@
+"""scripts/bench_sim_rtf.py: a --quick run over DDS (one mission) and bad flags."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPT = os.path.join(REPO, 'scripts', 'bench_sim_rtf.py')
+
+
+def _run(*args, timeout=60):
+    return subprocess.run([sys.executable, SCRIPT, *args], capture_output=True, text=True, timeout=timeout, cwd=REPO)
+
+
+@pytest.mark.ros
+def test_quick_run_measures_an_rtf_from_the_sim_log(tmp_path, ros_env):
+    r = _run('--quick', '--out', str(tmp_path), timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads((tmp_path / 'sim_rtf.json').read_text())
+    assert res['command'].startswith('python scripts/bench_sim_rtf.py') and '--quick' in res['command']
+    assert res['machine']['nproc'] >= 1 and 'cpu_model' in res['machine']
+    assert res['scenario']['map'] == 'office' and res['scenario']['num_robots'] == 5
+    (run,) = res['runs']
+    assert run['measured'] and run['team_steps'] >= 2 and run['wall_s'] > 0, run
+    assert run['achieved_rtf'] > 0 and run['driving_sim_s'] > 0, run
+    assert isinstance(run['matches_pure_env'], bool) and run['startup_excluded_s'] >= 0, run
+    # the sim clock follows the requested scale (by construction; a timer tick delayed by load
+    # shifts the window's ends); driving time cannot exceed it at this scale
+    assert run['sim_clock_rtf'] == pytest.approx(run['requested_time_scale'], rel=0.5), run
+    assert run['driving_sim_s'] <= run['sim_clock_s'] * 1.05, run
+    assert res['summary']['best']['achieved_rtf'] == run['achieved_rtf']
+    md = (tmp_path / 'sim_rtf.md').read_text()
+    assert 'cores' in md and 'achieved RTF' in md and '--quick' in md
+
+
+@pytest.mark.parametrize('args,needle', [
+    (['--time-scales', '0'], '--time-scales'),
+    (['--time-scales', 'fast'], 'invalid float'),
+    (['--num-robots', '0'], '--num-robots'),
+    (['--seed', '-1'], '--seed'),
+    (['--repeats', '0'], '--repeats'),
+    (['--map', 'nosuchmap'], '--map'),
+    (['--policy', '/nonexistent.pt'], '--policy'),
+    (['--out', '/nonexistent/dir'], '--out'),
+])
+def test_bad_flags_exit_2_one_line(args, needle, tmp_path):
+    out = [] if '--out' in args else ['--out', str(tmp_path)]
+    r = _run(*out, *args)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0] and 'Traceback' not in r.stderr
+    assert not os.listdir(tmp_path)      # wrote nothing
