@@ -35,6 +35,7 @@ class ActorConfig:
     horizon: int = 30           # T, scales psi(t)
     time_dim: int = 16          # psi(t) width
     head_hidden: int = 64       # hidden width of the logit MLP
+    f_act: int = 0              # per-action features fed to the logit MLP (coordination.F_ACT with team_distance; 0: none)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)   # in_dim is derived
 
     def to_dict(self) -> dict:
@@ -73,7 +74,7 @@ class Actor(nn.Module):
         H = cfg.encoder.hidden
         self.encoder = BiScaleEncoder(cfg.encoder)
         self.time = TimeEmbedding(cfg.time_dim, cfg.horizon)
-        self.head = nn.Sequential(nn.Linear(2 * H + cfg.time_dim, cfg.head_hidden), nn.ELU(),
+        self.head = nn.Sequential(nn.Linear(2 * H + cfg.time_dim + cfg.f_act, cfg.head_hidden), nn.ELU(),
                                   nn.Linear(cfg.head_hidden, cfg.head_hidden), nn.ELU(),
                                   nn.Linear(cfg.head_hidden, 1))
 
@@ -86,14 +87,21 @@ class Actor(nn.Module):
                        ids.view(1, N, 1, N).expand(B, N, n, N)], dim=-1)
         return x.reshape(B * N, n, -1)
 
-    def forward(self, team_feat, self_feat, adj, lr_adj, action_nodes, action_mask, positions, t):
+    def forward(self, team_feat, self_feat, adj, lr_adj, action_nodes, action_mask, positions, t, act_feat=None):
+        """``act_feat [B, N, A, f_act]`` (only when ``cfg.f_act > 0``): per-action inputs of the head,
+        :func:`stage_planner.coordination.actor_features`."""
         B, N, n, _ = self_feat.shape
         A = action_nodes.shape[-1]
         h = self.encoder(self.node_inputs(team_feat, self_feat), adj, lr_adj)   # [B*N, n, H]
         own = gather_nodes(h, positions.reshape(B * N, 1))                      # [B*N, 1, H]
         act = gather_nodes(h, action_nodes.reshape(B * N, A))                   # [B*N, A, H]
         tau = self.time(t).repeat_interleave(N, dim=0).unsqueeze(1)             # [B*N, 1, D]
-        z = torch.cat([own.expand(-1, A, -1), act, tau.expand(-1, A, -1)], dim=-1)
+        parts = [own.expand(-1, A, -1), act, tau.expand(-1, A, -1)]
+        if self.cfg.f_act:
+            if act_feat is None:
+                raise ValueError(f'this actor needs act_feat [B, N, A, {self.cfg.f_act}]')
+            parts.append(act_feat.reshape(B * N, A, self.cfg.f_act).to(h.dtype))
+        z = torch.cat(parts, dim=-1)
         logits = self.head(z).squeeze(-1).view(B, N, A)
         return logits.masked_fill(~action_mask, float('-inf'))
 

@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass, field
 import torch
 from torch import nn
 
+from . import coordination
 from .actor import gather_nodes
 from .encoder import BiScaleEncoder, EncoderConfig, TimeEmbedding
 
@@ -33,6 +34,7 @@ class CriticConfig:
     horizon: int = 30
     time_dim: int = 16
     head_hidden: int = 128
+    f_joint: int = 0        # joint-action features fed to f_phi (coordination.F_ACT with team_distance; 0: none)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)   # in_dim is derived
 
     def to_dict(self) -> dict:
@@ -53,7 +55,7 @@ class Critic(nn.Module):
         H, N = cfg.encoder.hidden, cfg.num_robots
         self.encoder = BiScaleEncoder(cfg.encoder)
         self.time = TimeEmbedding(cfg.time_dim, cfg.horizon)
-        self.f = nn.Sequential(nn.Linear(2 * N * H + cfg.time_dim, cfg.head_hidden), nn.ELU(),
+        self.f = nn.Sequential(nn.Linear(2 * N * H + cfg.time_dim + cfg.f_joint, cfg.head_hidden), nn.ELU(),
                                nn.Linear(cfg.head_hidden, cfg.head_hidden), nn.ELU(),
                                nn.Linear(cfg.head_hidden, 1))
 
@@ -65,14 +67,23 @@ class Critic(nn.Module):
         h_act = gather_nodes(h, action_nodes.reshape(B, N * A)).view(B, N, A, -1)
         return h_t, h_act, self.time(t)
 
-    def q_value(self, team_feat, adj, lr_adj, positions, action_nodes, t, actions):
+    def _coord(self, coord, fn, *args):
+        """Joint-action features (``coord = (act_dist, belief)``, :mod:`stage_planner.coordination`)."""
+        if not self.cfg.f_joint:
+            return []
+        if coord is None:
+            raise ValueError(f'this critic needs coord=(act_dist, belief) ({self.cfg.f_joint} joint features)')
+        return [fn(coord[0], coord[1], *args)]
+
+    def q_value(self, team_feat, adj, lr_adj, positions, action_nodes, t, actions, coord=None):
         """Q_tot of the given joint action: ``[B]``."""
         h_t, h_act, psi = self.embed(team_feat, adj, lr_adj, positions, action_nodes, t)
         B, N, A, H = h_act.shape
         h_next = torch.gather(h_act, 2, actions.view(B, N, 1, 1).expand(B, N, 1, H)).squeeze(2)
-        return self.f(torch.cat([h_t.reshape(B, -1), h_next.reshape(B, -1), psi], -1)).squeeze(-1)
+        extra = self._coord(coord, coordination.joint_features, actions)
+        return self.f(torch.cat([h_t.reshape(B, -1), h_next.reshape(B, -1), psi] + extra, -1)).squeeze(-1)
 
-    def counterfactual_q(self, team_feat, adj, lr_adj, positions, action_nodes, t, actions):
+    def counterfactual_q(self, team_feat, adj, lr_adj, positions, action_nodes, t, actions, coord=None):
         """``[B, N, A]``: Q with robot i's slot replaced by u, teammates' slots fixed."""
         h_t, h_act, psi = self.embed(team_feat, adj, lr_adj, positions, action_nodes, t)
         B, N, A, H = h_act.shape
@@ -82,11 +93,13 @@ class Critic(nn.Module):
         cf = torch.where(eye, h_act.unsqueeze(3), h_next.view(B, 1, 1, N, H))   # [B, N, A, N, H]
         z = torch.cat([h_t.reshape(B, 1, 1, N * H).expand(B, N, A, N * H),
                        cf.reshape(B, N, A, N * H),
-                       psi.view(B, 1, 1, -1).expand(B, N, A, psi.shape[-1])], dim=-1)
+                       psi.view(B, 1, 1, -1).expand(B, N, A, psi.shape[-1])]
+                      + self._coord(coord, coordination.counterfactual_features, actions), dim=-1)
         return self.f(z).squeeze(-1)
 
 
-    def max_q(self, team_feat, adj, lr_adj, positions, action_nodes, t, action_mask, max_joint: int = 4096):
+    def max_q(self, team_feat, adj, lr_adj, positions, action_nodes, t, action_mask, max_joint: int = 4096,
+              coord=None):
         """``[B]``: max of Q_tot over every valid joint action (``action_mask [B, N, A]``).
 
         Enumerates the A^N joint actions (refused above ``max_joint``: a critic target for small
@@ -101,7 +114,8 @@ class Critic(nn.Module):
         h_next = h_act[:, rows, combos]                                              # [B, C, N, H]
         ok = action_mask[:, rows, combos].all(-1)                                    # [B, C]
         z = torch.cat([h_t.reshape(B, 1, N * H).expand(B, C, N * H), h_next.reshape(B, C, N * H),
-                       psi.view(B, 1, -1).expand(B, C, psi.shape[-1])], -1)
+                       psi.view(B, 1, -1).expand(B, C, psi.shape[-1])]
+                      + self._coord(coord, coordination.combo_features, combos), -1)
         q = self.f(z).squeeze(-1)
         return q.masked_fill(~ok, float('-inf')).max(-1).values
 

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from .actor import Actor
+from .coordination import action_distances, actor_features
 from .observation import BLOCKED, PASSABLE, UNKNOWN, MapStatic, Obs, build_observation
 from .policy import masked_argmax, sample_masked
 
@@ -60,18 +61,23 @@ def belief_distance_features(obs: Obs) -> np.ndarray:
     return out
 
 
-def obs_tensors(obs: Obs) -> Dict[str, torch.Tensor]:
+def obs_tensors(obs: Obs, team_distance: bool = False) -> Dict[str, torch.Tensor]:
     """The arrays the networks read, as torch tensors. ``team_feat`` gets the
-    :func:`belief_distance_features` appended: ``[B, n, F_TEAM + EXTRA_TEAM]``."""
+    :func:`belief_distance_features` appended: ``[B, n, F_TEAM + EXTRA_TEAM]``; ``team_distance``
+    adds ``act_dist``, ``belief`` and ``act_feat`` (:mod:`stage_planner.coordination`)."""
     out = {k: torch.from_numpy(np.ascontiguousarray(getattr(obs, k))) for k in OBS_KEYS}
     out['team_feat'] = torch.from_numpy(np.concatenate([obs.team_feat, belief_distance_features(obs)], -1))
+    if team_distance:
+        out['act_dist'] = torch.from_numpy(action_distances(obs))
+        out['belief'] = torch.from_numpy(obs.belief.astype(np.float32))
+        out['act_feat'] = actor_features(out['act_dist'], out['belief'])
     return out
 
 
 def actor_args(ot: Dict[str, torch.Tensor]):
     """Positional arguments of :meth:`Actor.forward` from :func:`obs_tensors` output."""
     return (ot['team_feat'], ot['self_feat'], ot['adj'], ot['lr_adj'], ot['action_nodes'],
-            ot['action_mask'], ot['positions'], ot['t'])
+            ot['action_mask'], ot['positions'], ot['t'], ot.get('act_feat'))
 
 
 def blind_observation(static: MapStatic, obs: Obs) -> Obs:
@@ -109,7 +115,7 @@ class LearnedPolicy:
         """``[B, N, A]`` float64 logits (-inf at invalid slots)."""
         if self.structure_blind:
             obs = blind_observation(self.static, obs)
-        return self.actor(*actor_args(obs_tensors(obs))).double().numpy()
+        return self.actor(*actor_args(obs_tensors(obs, self.actor.cfg.f_act > 0))).double().numpy()
 
     def act(self, obs: Obs, rng: np.random.Generator, greedy: bool = True) -> np.ndarray:
         lg = self.logits(obs)

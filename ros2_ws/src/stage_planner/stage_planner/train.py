@@ -43,10 +43,11 @@ from torch import nn
 from topo_map.loader import MapError, ScenarioOverrides, load_map
 
 from .actor import Actor, ActorConfig, masked_entropy
+from .coordination import F_ACT
 from .critic import Critic, CriticConfig, counterfactual_baseline
 from .encoder import EncoderConfig
 from .env import EnvConfig, SearchEnv
-from .learned_policy import EXTRA_TEAM, LearnedPolicy, blind_observation, obs_tensors
+from .learned_policy import EXTRA_TEAM, LearnedPolicy, actor_args, blind_observation, obs_tensors
 from .observation import F_SELF, F_TEAM, MapStatic
 from .train_config import ConfigError, TrainConfig
 
@@ -57,10 +58,11 @@ def build_models(cfg: TrainConfig, static: MapStatic):
     def enc():
         return EncoderConfig(hidden=cfg.hidden, heads=cfg.heads, k_hops=cfg.k_hops,
                              bi_scale=cfg.bi_scale, long_range=cfg.long_range)
+    fc = F_ACT if cfg.team_distance else 0
     actor = Actor(ActorConfig(f_team=F_TEAM + EXTRA_TEAM, f_self=F_SELF, num_robots=static.N, horizon=static.T,
-                              time_dim=cfg.time_dim, head_hidden=cfg.head_hidden, encoder=enc()))
+                              time_dim=cfg.time_dim, head_hidden=cfg.head_hidden, f_act=fc, encoder=enc()))
     critic = Critic(CriticConfig(f_team=F_TEAM + EXTRA_TEAM, num_robots=static.N, horizon=static.T,
-                                 time_dim=cfg.time_dim, head_hidden=2 * cfg.head_hidden, encoder=enc()))
+                                 time_dim=cfg.time_dim, head_hidden=2 * cfg.head_hidden, f_joint=fc, encoder=enc()))
     return actor, critic
 
 
@@ -195,9 +197,8 @@ class Trainer:
         steps: List[Dict[str, torch.Tensor]] = []
         while not env.done.all():
             live = torch.from_numpy(~env.done)
-            ot = obs_tensors(self._view(obs))
-            logits = self.actor(ot['team_feat'], ot['self_feat'], ot['adj'], ot['lr_adj'],
-                                ot['action_nodes'], ot['action_mask'], ot['positions'], ot['t'])
+            ot = obs_tensors(self._view(obs), self.cfg.team_distance)
+            logits = self.actor(*actor_args(ot))
             probs = torch.softmax(logits, -1)
             B, N, A = probs.shape
             explore = torch.from_numpy(prefix > len(steps))            # [B] still in the random prefix
@@ -235,12 +236,16 @@ class Trainer:
     def _flat(ro: Dict[str, torch.Tensor], idx: torch.Tensor):
         """Rows ``idx`` of the flattened ``[S*B]`` grid (the live transitions only)."""
         keys = ('team_feat', 'adj', 'lr_adj', 'positions', 'action_nodes', 't', 'self_feat',
-                'action_mask', 'actions')
-        return {k: ro[k].flatten(0, 1)[idx] for k in keys}
+                'action_mask', 'actions', 'act_dist', 'belief', 'act_feat')
+        return {k: ro[k].flatten(0, 1)[idx] for k in keys if k in ro}
+
+    @staticmethod
+    def _coord(f):
+        return (f['act_dist'], f['belief']) if 'act_dist' in f else None
 
     def _critic_q(self, critic, f):
         return critic.q_value(f['team_feat'], f['adj'], f['lr_adj'], f['positions'], f['action_nodes'],
-                              f['t'], f['actions'])
+                              f['t'], f['actions'], coord=self._coord(f))
 
     def td_targets(self, ro, f, idx) -> torch.Tensor:
         """TD targets of the critic rows ``idx`` (Eq. 9, or TD(lambda) with ``td_lambda > 0``).
@@ -253,7 +258,7 @@ class Trainer:
             q = torch.zeros(S * B)
             if cfg.critic_target == 'joint_max':   # value of the best joint action, not the one taken
                 q[idx] = self.target.max_q(f['team_feat'], f['adj'], f['lr_adj'], f['positions'],
-                                           f['action_nodes'], f['t'], f['action_mask'])
+                                           f['action_nodes'], f['t'], f['action_mask'], coord=self._coord(f))
             else:
                 q[idx] = self._critic_q(self.target, f)
             q = q.view(S, B)
@@ -310,12 +315,11 @@ class Trainer:
             f = {kk: v[sel] for kk, v in f.items()}
             y = y[sel]
         beta = cfg.beta(k)
-        logits = self.actor(f['team_feat'], f['self_feat'], f['adj'], f['lr_adj'], f['action_nodes'],
-                            f['action_mask'], f['positions'], f['t'])
+        logits = self.actor(*actor_args(f))
         logp = torch.log_softmax(logits, -1)                                   # [SB, N, A]
         with torch.no_grad():
             q_cf = self.critic.counterfactual_q(f['team_feat'], f['adj'], f['lr_adj'], f['positions'],
-                                                f['action_nodes'], f['t'], f['actions'])
+                                                f['action_nodes'], f['t'], f['actions'], coord=self._coord(f))
             q_a = q_cf.gather(-1, f['actions'].unsqueeze(-1)).squeeze(-1)     # [SB, N]
             if cfg.return_advantage:   # the sampled TD(lambda) return stands in for Q(s, a)
                 q_a = y.unsqueeze(-1).expand_as(q_a)

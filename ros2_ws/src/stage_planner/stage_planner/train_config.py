@@ -70,6 +70,8 @@ class TrainConfig:
     curriculum_p_start: Optional[float] = None  # passability curriculum: vulnerable priors start here and ramp linearly to the map's (None: off)
     curriculum_fraction: float = 0.5  # fraction of the updates the curriculum ramp lasts
     # ---- model
+    team_distance: bool = False       # coordination features: the team's expected distance to the target after each
+                                      # (own / joint) action, fed to the actor head and to f_phi (stage_planner/coordination.py)
     hidden: int = 32                  # node embedding width H
     heads: int = 2                    # attention heads (2: half the attention cost of 4, same result on simple_case)
     k_hops: int = 2                   # local GAT layers
