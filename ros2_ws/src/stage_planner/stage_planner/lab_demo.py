@@ -3,15 +3,16 @@
 For every policy x {(8,15) passable, blocked} x {target at node 10, node 16} one headless mission
 runs over real DDS: map server + one STAGE planner per robot + sim_bridge, started by
 ``stage-bringup`` on a ROS domain of its own, faster than real time. By default each mission is ONE
-process hosting all its nodes (``stage-bringup --in-process``: they still talk over DDS topics);
-``--separate-processes`` starts one process per node instead (the deployment's process layout).
+process hosting all its nodes (``stage-bringup --in-process``: they still talk over DDS topics),
+forked from a server that has already imported torch & co.; ``--separate-processes`` starts one
+process per node instead (the deployment's process layout).
 Collected per run: each robot's node path, the capture time, whether robot 2 used edge (8,15),
 whether the ROS run took exactly the nodes the pure environment (``stage_planner.env``) gives for
 the same scenario, and one rosbag2 (MCAP) file. Output under ``--out``: ``runs.csv``, ``summary.md`` (the table),
 ``paths.png`` (Fig. 7 style: the map with every run's paths, one panel per edge status) and
 ``runs/<case>/bag/``.
 
-    stage-lab-demo [--policies 'policies/lab_demo/seed*.pt'] [--out out/lab_demo] [--jobs 3] [--separate-processes]
+    stage-lab-demo [--policies 'policies/lab_demo/seed*.pt'] [--out out/lab_demo] [--jobs 4] [--separate-processes]
 
 Scenario weights: the target prior (node 10: 0.6, node 16: 0.4) times the edge prior (p = 0.5),
 so a policy's weighted mean capture time over its 4 cases is its expected capture time on the map.
@@ -56,7 +57,8 @@ class ReplayConfig:
 
     policies: Tuple[str, ...] = ()      # checkpoint paths or baseline:<name>; default: policies/lab_demo/seed*.pt
     out: str = 'out/lab_demo'           # output directory (tables, figure, one run dir + bag per case)
-    jobs: int = 3                       # missions run at once, each on its own ROS_DOMAIN_ID
+    jobs: int = 4                       # missions run at once, each on its own ROS_DOMAIN_ID (2-core machine:
+                                        # 4 was 5-10% faster than 3, 2 ~30% slower: a mission mostly waits)
     time_scale: float = 40.0            # sim seconds per wall second
     speed: float = 1.0                  # simulated robot speed, m/s
     timeout: float = 90.0               # wall seconds per mission before it counts as failed
@@ -151,6 +153,52 @@ def env_rollout(policy_spec: str, passable: bool, target: int, seed: int = 0) ->
 
 
 # --------------------------------------------------------------------------- one ROS mission
+# Modules every mission process imports before its nodes start: ~2 of the ~3.7 CPU-s an in-process
+# mission costs on a 2-core machine. In the default mode each mission's process is forked from a
+# server that has imported them once (multiprocessing 'forkserver'); rclpy is not among them: it
+# starts threads when imported, and a fork of a multi-threaded process can deadlock. Each mission
+# imports and initialises rclpy in its own process, on its own domain.
+_PRELOAD = ('numpy', 'numpy.random', 'yaml', 'networkx', 'torch', 'stage_planner.checkpoint', 'stage_planner.env',
+            'stage_planner.planner_core', 'stage_planner.bringup', 'topo_map.loader', 'topo_map.markers',
+            'sim_bridge.sim_core', 'sim_bridge.bag_writer', 'rosbags.rosbag2', 'rosbags.typesys.stores.ros2_jazzy')
+
+
+@functools.lru_cache(maxsize=1)
+def _warm_context():
+    import multiprocessing
+    ctx = multiprocessing.get_context('forkserver')
+    ctx.set_forkserver_preload(list(_PRELOAD))
+    return ctx
+
+
+def _mission_process(argv: List[str], env: Dict[str, str], log_path: str) -> None:
+    """``stage-bringup --in-process ARGV`` in this freshly forked process, its output in ``log_path``."""
+    os.environ.clear()
+    os.environ.update(env)              # read by rclpy.init (ROS_DOMAIN_ID, ROS_LOG_DIR, ...)
+    fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    for std in (1, 2):                  # rcutils logs to fd 2, prints go to fd 1
+        os.dup2(fd, std)
+    os.close(fd)
+    from stage_planner.bringup import main
+    sys.exit(main(['--in-process'] + argv))
+
+
+def _run_mission(argv: List[str], env: Dict[str, str], log_path: str, separate: bool, timeout: float) -> int:
+    """Exit code of one ``stage-bringup`` mission: its own processes per node, or one forked process."""
+    if separate:
+        with open(log_path, 'w', encoding='utf-8') as log:
+            return subprocess.run([sys.executable, '-m', 'stage_planner.bringup'] + argv, env=env, stdout=log,
+                                  stderr=subprocess.STDOUT, timeout=timeout).returncode
+    p = _warm_context().Process(target=_mission_process, args=(argv, env, log_path))
+    p.start()
+    p.join(timeout)
+    for stop in (p.terminate, p.kill):  # SIGTERM: the mission stops its nodes; SIGKILL if it cannot
+        if p.exitcode is None:
+            stop()
+            p.join(10)
+    return p.exitcode
+
+
 def run_case(case: Case, cfg: ReplayConfig, domain: int) -> CaseResult:
     run_dir = os.path.join(cfg.out, 'runs', case.name)
     shutil.rmtree(run_dir, ignore_errors=True)   # else a re-run's bag lands in bag_<time>/ next to the old bag/
@@ -161,17 +209,14 @@ def run_case(case: Case, cfg: ReplayConfig, domain: int) -> CaseResult:
                 f'passable: {"true" if case.passable else "false"}}}\ntarget_start: {case.target}\n')
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                ROS_LOG_DIR=os.path.join(run_dir, 'ros_log'))
-    cmd = [sys.executable, '-m', 'stage_planner.bringup', '--map', MAP, '--policy', case.policy,
-           '--scenario', scen, '--seed', str(cfg.seed), '--time-scale', str(cfg.time_scale),
-           '--speed', str(cfg.speed), '--out', run_dir, '--timeout', str(cfg.timeout)]
-    if not cfg.separate_processes:
-        cmd.append('--in-process')
+    argv = ['--map', MAP, '--policy', case.policy, '--scenario', scen, '--seed', str(cfg.seed),
+            '--time-scale', str(cfg.time_scale), '--speed', str(cfg.speed), '--out', run_dir,
+            '--timeout', str(cfg.timeout)]
     t0 = time.monotonic()
-    with open(os.path.join(run_dir, 'bringup.log'), 'w', encoding='utf-8') as log:
-        proc = subprocess.run(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, timeout=cfg.timeout + 60)
+    code = _run_mission(argv, env, os.path.join(run_dir, 'bringup.log'), cfg.separate_processes, cfg.timeout + 60)
     res = CaseResult(case.name, case.policy, 'passable' if case.passable else 'blocked', case.target,
                      case.weight, wall_s=round(time.monotonic() - t0, 2))
-    res.state = 'captured' if proc.returncode == 0 else f'failed (exit {proc.returncode})'
+    res.state = 'captured' if code == 0 else f'failed (exit {code})'
     records = _read_log(os.path.join(run_dir, 'episode.jsonl'))
     steps = [r for r in records if 'robots' in r]
     end = [r for r in records if r.get('event') == 'end']
