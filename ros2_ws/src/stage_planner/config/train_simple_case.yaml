@@ -5,9 +5,9 @@
 map: simple_case
 updates: 300
 batch_episodes: 64
-max_minutes: 10.0
+max_minutes: 4.5
 threads: 1
-lr_actor: 0.001
+lr_actor: 0.0003   # slow actor: the critic must rank the long route before the policy commits
 lr_critic: 0.001
 lr_encoder: 0.001
 gamma: 1.0
@@ -27,3 +27,9 @@ k_hops: 2
 eval_every: 20
 eval_episodes: 1000
 final_eval_episodes: 10000
+# ---- the tricks that get the team out of the 'robot 2 probes (3,16)' local optimum (TrainConfig documents each)
+team_distance: true        # coordination features: team's expected distance to the target after each action
+expected_capture: true     # Rao-Blackwellised rollouts: P(not caught) from the exact posterior instead of a sampled capture
+explore_frac: 0.5          # half the episodes start with an exploring prefix ...
+explore_mode: goal         # ... in which a robot walks to a random node while its teammate follows the actor
+explore_max_steps: 6
