@@ -286,3 +286,24 @@ def test_office_four_robots_equals_pure_env(tmp_path, ros_env):
         recs = [json.loads(l) for l in f if l.strip()]
     seq = [[r['robots'][n] for n in topo.robot_names] for r in recs if 'robots' in r]
     assert seq == pure_rollout(topo, load_policy_spec('baseline:optimistic', topo), SimScenario(seed=3), 3)
+
+
+def test_real_time_reveal_by_arriving_robot_equals_pure_env(tmp_path, ros_env):
+    """Time scale 1 (real time): robot2 reveals (3,16) on arriving at node 3, and the planners'
+    probe_timeout_s (0.15 s) is shorter than the ~0.3 s the sim robot needs from the arrival radius to
+    the node itself. The probe must come with the arrival (the sim probes within the arrival radius),
+    and the team's next decision must include it (planners announce an arrival only after its
+    probe, teammates wait for the reveal of a node just announced): the run equals the pure env."""
+    out = str(tmp_path / 'out')
+    cfg = BringupConfig(policy='baseline:optimistic', scenario=SCN['passable'], time_scale=1.0, out_dir=out,
+                        with_map_server=False, planner_params=(('probe_timeout_s', 0.15),))
+    res = bringup.run(cfg, timeout=60.0, quiet=True, linger_s=0.2)
+    assert res['state'] == 'captured', res
+    seq, recs = episode(out)
+    topo = load_map('simple_case')
+    assert seq == pure_rollout(topo, load_policy_spec('baseline:optimistic', topo),
+                               load_scenario(SCN['passable'], topo), 0)
+    revealed = [r['step'] for r in recs if r.get('reveals')]
+    assert revealed and revealed[0] >= 1 and seq[revealed[0]][1] == 3      # by robot2, arriving at node 3
+    logs = ''.join(open(os.path.join(out, 'logs', f'{r}_stage_planner.log')).read() for r in ('robot1', 'robot2'))
+    assert 'no probe result' not in logs and 'no reveal' not in logs

@@ -9,7 +9,9 @@
   the start of the edge (so the planner's watchdog fires). A goal that is neither the robot's node
   nor a map neighbour of it is refused with a warning.
 * Odometry: the pose in the map frame (odom == map, documented simplification), optional Gaussian
-  noise. Edge probe: the true status of every vulnerable edge at the robot's node.
+  noise. Edge probe: the true status of every vulnerable edge at the robot's node -- at a node by the
+  planners' rule, i.e. also once within the map's arrival_radius of its goal (:meth:`SimCore.probe_node`),
+  so the probe goes out no later than the odometry that makes the planner declare the arrival.
 * Team steps: when every live robot has reported (RobotState) reaching step t+1, the environment is
   stepped with the joint action those nodes imply: the target moves per its model with the env's
   RNG and capture is decided exactly as in :mod:`stage_planner.env`, so for the same scenario and
@@ -265,14 +267,28 @@ class SimCore:
             return r.x + float(nx), r.y + float(ny), r.yaw
         return r.x, r.y, r.yaw
 
-    def probes(self, robot: str, now: float) -> List[EdgeMsg]:
-        """True status of the vulnerable edges at the robot's node (empty while it is between nodes)."""
+    def probe_node(self, robot: str) -> Optional[int]:
+        """The dense node whose edges the robot senses now: its node while on it, else its goal once
+        within the map's ``arrival_radius`` of it (the rule the planners use to declare arrival: a
+        probe that only came once the robot is exactly on the node would reach the planner after
+        its arrival -- 0.3 s later at 1 m/s -- so its arrival could be announced without the reveal),
+        else None (between nodes)."""
         r = self.robots[robot]
-        if not r.at_node:
+        if r.at_node:
+            return r.node
+        gx, gy = self.pos[r.goal]
+        if not r.blocked and math.hypot(gx - r.x, gy - r.y) <= self.topo.arrival_radius:
+            return r.goal
+        return None
+
+    def probes(self, robot: str, now: float) -> List[EdgeMsg]:
+        """True status of the vulnerable edges at :meth:`probe_node` (empty while between nodes)."""
+        v = self.probe_node(robot)
+        if v is None:
             return []
         out = []
         for k, (a, b) in enumerate(self.static.pairs):
-            if self.static.vulnerable[k] and r.node in (a, b):
+            if self.static.vulnerable[k] and v in (a, b):
                 out.append(EdgeMsg(edge=(self.nid(int(a)), self.nid(int(b))),
                                    status='passable' if self.physical[k] else 'blocked',
                                    reporter=robot, stamp=max(now, 0.0), source='sim'))

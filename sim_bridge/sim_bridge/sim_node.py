@@ -4,7 +4,8 @@
         -p scenario:=sim_bridge/config/simple_blocked.yaml -p time_scale:=20.0 -p out_dir:=/tmp/run
 
 Publishes ``/<robot>/odom`` (nav_msgs/Odometry, frame ``odom`` -> ``base_link``; odom == map, so the
-planners use the pose as a map pose), ``/<robot>/edge_probe`` (true statuses at the robot's node),
+planners use the pose as a map pose), ``/<robot>/edge_probe`` (true statuses at the robot's node, or at its goal once within the
+arrival radius -- published before the odometry of the same tick),
 ``/stage/target_found`` and ``/stage/mission_status``; subscribes ``/<robot>/goal_pose`` and
 ``/stage/robot_state``. Time: the sim clock advances ``time_scale`` x wall time; message stamps
 are wall time (no /clock, use_sim_time stays false). Records every STAGE topic to
@@ -94,6 +95,7 @@ class SimNode(Node):
             self._record_subscriptions()
         self.last_tick = now
         self.last_probe = {r: 0.0 for r in topo.robot_names}
+        self.probe_node = {r: None for r in topo.robot_names}   # last SimCore.probe_node per robot
         self.last_mission = 0.0
         self.sent_end = False
         self._emit(self.sim.initial_messages(now))
@@ -135,6 +137,16 @@ class SimNode(Node):
         dt = max(0.0, now - self.last_tick)
         self.last_tick = now
         arrived = self.sim.advance(dt * self.cfg.time_scale)
+        # probes first: a robot that came within the arrival radius this tick gets its probe before
+        # (on another topic, so not necessarily received before) the odometry that ends its move
+        for r in self.topo.robot_names:
+            v = self.sim.probe_node(r)
+            fresh = v is not None and v != self.probe_node[r]
+            self.probe_node[r] = v
+            if fresh or r in arrived or now - self.last_probe[r] >= self.cfg.probe_period_s:
+                self.last_probe[r] = now
+                for p in self.sim.probes(r, now):
+                    self.probe_pubs[r].publish(p)
         stamp = self.get_clock().now().to_msg()
         for r, pub in self.odom_pubs.items():
             x, y, yaw = self.sim.odom(r)
@@ -143,11 +155,6 @@ class SimNode(Node):
             m.pose.pose.position.x, m.pose.pose.position.y = x, y
             m.pose.pose.orientation.z, m.pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
             pub.publish(m)
-        for r in self.topo.robot_names:
-            if r in arrived or now - self.last_probe[r] >= self.cfg.probe_period_s:
-                self.last_probe[r] = now
-                for p in self.sim.probes(r, now):
-                    self.probe_pubs[r].publish(p)
         self._emit(self.sim.check_liveness(now))
         if now - self.last_mission >= self.cfg.mission_period_s:
             self._emit([self.sim.mission_status(now)])

@@ -36,7 +36,7 @@ class PlannerConfig:
     teammate_timeout_s: float = 30.0   # a teammate silent this long counts as gone
     nav_timeout_s: float = 20.0        # watchdog: no progress this long -> resend goal, then report blocked
     progress_epsilon: float = 0.05     # metres of approach toward the goal that count as progress
-    probe_timeout_s: float = 2.0       # max wait for the edge probe (and teammates' reveals) at a node
+    probe_timeout_s: float = 2.0       # max wait for the edge probe at a node; also for the reveals at a node a teammate just announced (from its announcement)
     startup_wait_s: float = 3.0        # max wait at start-up for teammates' states and reveals (ends early once all are heard)
     async_stay_s: float = 1.0          # async timing only: how long a 'stay' action lasts
     decision_period_s: float = 0.05    # period of the timer that checks timeouts and pending decisions

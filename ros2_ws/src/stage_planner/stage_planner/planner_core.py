@@ -7,7 +7,8 @@ Phases::
 
     INIT --(startup_wait_s: resume from own last state or start at the map's start node)--> PROBING
     PROBING --(every unknown vulnerable edge at the node reported, or probe_timeout_s)--> WAITING
-    WAITING --(lockstep: every live teammate reached this step [+ their reveals, bounded]; async: at once)
+    WAITING --(lockstep: every live teammate reached this step; both timings: + the reveals at the nodes
+            teammates just announced, each wait bounded by probe_timeout_s from that announcement)
             --> decide --> NAVIGATING (a 'stay': lockstep goes straight to the next step's PROBING,
             async holds for async_stay_s)
     NAVIGATING --(odometry within arrival_radius of the goal)--> step += 1, PROBING
@@ -18,6 +19,21 @@ Phases::
 Step semantics equal :mod:`stage_planner.env`: step t = number of moves made; at each step the
 team's knowledge (edge statuses, belief) is updated exactly as the pure environment does, so in
 lockstep every planner computes the same joint action (B = 1, greedy) as the pure rollout.
+
+Reveal ordering (the episode contract: a step's reveals are known to the whole team before the
+next decision). (1) A planner announces reaching step t+1 (RobotState) only when PROBING is over,
+i.e. after its probe result for the node is applied and published on /stage/edge_status; while
+PROBING, its heartbeat repeats its last announced state (the step it is leaving), never the new
+step. (2) RobotState and EdgeStatus are separate topics with no ordering between them, so a
+teammate's announcement can arrive before its reveal: a planner does not decide while a live
+teammate's announced node still has unknown vulnerable edges, for at most probe_timeout_s counted
+from when that announcement was HEARD (not from when this planner began waiting: in real time a
+fast robot may wait much longer than probe_timeout_s for the slowest one). On timeout (the
+teammate's own probe timed out -- a real robot with no perception / operator report there -- or a
+message was lost) the edges stay unknown, a throttled warning is logged, and the team decides with
+them prior-weighted; a late report is applied (and relayed) when it arrives and counts from the
+next decision on. The sim bridge reports a robot's probe as soon as it is within the arrival radius
+of its goal (sim_core.SimCore.probe_node), so in simulation the probe is never what waits.
 
 Team knowledge comes only from shared topics (RELIABLE + TRANSIENT_LOCAL). Every edge status this
 planner learns from a teammate is re-broadcast once (relay), so a planner that restarts receives
@@ -32,6 +48,7 @@ which is true for a stopped robot).
 """
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass, field
@@ -95,6 +112,7 @@ class Teammate:
     alive: bool = True
     heard: float = -math.inf       # wall time of the last valid message
     history: Dict[int, int] = field(default_factory=dict)   # step -> dense node
+    reached: Dict[int, float] = field(default_factory=dict)  # step -> wall time its report was first heard
 
 
 class PlannerCore:
@@ -144,6 +162,7 @@ class PlannerCore:
         self.pose: Optional[tuple] = None  # last valid (x, y, yaw)
         self.stop_reason = ''
         self.last_state_pub = -math.inf
+        self.announced: Optional[RobotState] = None   # the last RobotState published (PROBING heartbeat)
         self.decisions = 0
         self._warned: Dict[str, float] = {}
         self._suppressed: Dict[str, int] = {}
@@ -180,7 +199,19 @@ class PlannerCore:
 
     def _publish_state(self, now: float) -> List[Command]:
         self.last_state_pub = now
-        return [Publish(self._state_msg(now, self._mode()))]
+        self.announced = self._state_msg(now, self._mode())
+        return [Publish(self.announced)]
+
+    def _heartbeat(self, now: float) -> List[Command]:
+        """Liveness. While PROBING, ``self.step`` already counts the node just reached, but the team
+        must not hear of that arrival before its probe result (a lockstep teammate would decide the
+        next step at once, without the reveal): repeat the last announced state instead."""
+        if self.phase != Phase.PROBING:
+            return self._publish_state(now)
+        self.last_state_pub = now
+        if self.announced is None:     # nothing announced yet (start-up / resume): stay silent
+            return []
+        return [Publish(dataclasses.replace(self.announced, stamp=max(now, 0.0)))]
 
     def snapshot(self) -> tuple:
         """Everything a message could change (tests compare it before/after a rejected message)."""
@@ -217,7 +248,7 @@ class PlannerCore:
         elif self.phase == Phase.NAVIGATING:
             out += self._check_watchdog(now)
         if now - self.last_state_pub >= self.cfg.state_period_s:
-            out += self._publish_state(now)
+            out += self._heartbeat(now)
         return out
 
     def _start(self, now: float) -> List[Command]:
@@ -366,6 +397,8 @@ class PlannerCore:
             out.append(Log('info', f'teammate {msg.robot} is back'))
         t.step, t.node, t.mode, t.alive, t.heard = msg.step, v, msg.mode, msg.alive, now
         t.goal = self.topo.index(msg.goal)
+        if msg.step not in t.history:
+            t.reached[msg.step] = now      # dates the bounded wait for its reveals (_team_ready)
         t.history[msg.step] = v
         if not msg.alive:
             out.append(Log('warn', f'teammate {msg.robot} reports alive=false: counted as gone'))
@@ -442,18 +475,28 @@ class PlannerCore:
         return out + self._try_decide(now)
 
     # ================================================================ deciding
-    def _team_ready(self, now: float) -> bool:
-        if self.cfg.timing == 'async':
-            return True
+    def _unrevealed(self) -> List[tuple]:
+        """``(teammate, step, dense node)`` for every live teammate whose node at the step we decide
+        on (lockstep: this step; async: its latest) still has unknown incident edges."""
+        out = []
         for t in self._live_teammates():
-            if t.step < self.step:
-                return False
-        # teammates' reveals travel on another topic: wait (bounded) until their nodes' edges are known
-        if now - self.phase_since < self.cfg.probe_timeout_s:
+            s = self.step if self.cfg.timing == 'lockstep' else t.step
+            v = t.history.get(s, t.node)
+            if v >= 0 and any(self.kn.status[k] == EdgeStatus.UNKNOWN for k in self.incident[v]):
+                out.append((t, s, v))
+        return out
+
+    def _team_ready(self, now: float) -> bool:
+        if self.cfg.timing == 'lockstep':
             for t in self._live_teammates():
-                v = t.history.get(self.step, t.node)
-                if any(self.kn.status[k] == EdgeStatus.UNKNOWN for k in self.incident[v]):
+                if t.step < self.step:
                     return False
+        # a teammate publishes its reveals before announcing its arrival, but on another topic: wait
+        # until they are in, at most probe_timeout_s from when we heard the announcement (see the
+        # module docstring, "Reveal ordering")
+        for t, s, _v in self._unrevealed():
+            if now - t.reached.get(s, -math.inf) < self.cfg.probe_timeout_s:
+                return False
         return True
 
     def _try_decide(self, now: float) -> List[Command]:
@@ -464,6 +507,14 @@ class PlannerCore:
             return [Log('info', f'done: {self.stop_reason}')] + self._publish_state(now)
         if not self._team_ready(now):
             return []
+        out: List[Command] = []
+        for t, _s, v in self._unrevealed():
+            out += self._warn(f'reveal_timeout:{t.name}:{v}', f'no reveal for the unknown edge(s) at node {self.nid(v)} '
+                              f'within {self.cfg.probe_timeout_s:g} s of {t.name} announcing it: deciding with them '
+                              f'unknown', now)
+        return out + self._decide(now)
+
+    def _decide(self, now: float) -> List[Command]:
         nodes = self.team_nodes(self.step)
         slot = int(self.kn.decide(nodes, self.step, self.me_idx))
         self.decisions += 1
@@ -515,7 +566,7 @@ class PlannerCore:
             if changed:
                 out.append(Publish(self._edge_msg(k, EdgeStatus.BLOCKED, now, 'watchdog')))
         self.goal = self.node
-        self.phase, self.phase_since = Phase.WAITING, now - self.cfg.probe_timeout_s  # no reveal wait
+        self.phase, self.phase_since = Phase.WAITING, now
         return out + self._try_decide(now)
 
     def shutdown_messages(self, now: float) -> List[Command]:
