@@ -141,12 +141,9 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
                                   for j, c in enumerate(cards)) + ' |')
     lines.append('| Exact optimum | ' + ' | '.join(f'{opt[p]:.3f} | –' for p in PS) + ' |')
     lines += ['', '± = standard deviation over training seeds (when more than one).', '',
-              'Reading: with the reduced budget (one seed, 100 updates) most variants stop on the same '
-              'intermediate strategies (identical means at equal p come from identical greedy behaviour on the '
-              'same evaluation episodes); the per-run 95 % CIs (~±0.2-0.35) do not separate STAGE from the '
-              'ablations except at p = 0.3 and p = 0.7 where full STAGE / no-entropy are lower. This is NOT a '
-              'faithful reproduction of the paper protocol (10 seeds x full training). The full-budget STAGE '
-              'row converges to the probing strategy (7.2 - 4p), not the exact optimum (5.6 - 2p).', '',
+              'One training seed per cell is NOT the paper protocol (10 training runs x 1,000 searches); a '
+              'cell is one policy, its 95 % CI is in the per-run list below. Interpretation: README, "Where '
+              'the learner stands".', '',
               'Per run (variant, p, seed: mean capture time, updates, training wall s):', '']
     for r in sorted(runs, key=lambda r: (list(PAPER).index(r['variant']), r['p'], r['seed'])):
         lines.append(f'- {r["variant"]}, p={r["p"]}, seed {r["seed"]}: {r["mean_capture_time"]:.3f} '
