@@ -92,21 +92,6 @@ def parse_args(argv: Optional[List[str]]) -> argparse.Namespace:
 
 
 # --------------------------------------------------------------------------- measurement
-def read_log(path: str) -> List[dict]:
-    if not os.path.isfile(path):
-        return []
-    out = []
-    with open(path, encoding='utf-8') as f:
-        for line in f:
-            line = line.strip()
-            if line:
-                try:
-                    out.append(json.loads(line))
-                except ValueError:
-                    pass
-    return out
-
-
 def driving_seconds(topo, prev: dict, cur: dict, speed: float) -> float:
     """Simulated seconds of one lockstep team step: the longest edge driven / speed."""
     pos = topo.positions()
@@ -237,6 +222,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     from sim_bridge.sim_core import SimConfig, SimScenario
     from stage_planner.machine import machine_info
     from stage_planner.planner_config import load_policy_spec
+    from stage_planner.lab_demo import read_episode_log
     pure = pure_rollout(topo, load_policy_spec(a.policy, topo), SimScenario(seed=a.seed), a.seed)
     pure_drive = sum(driving_seconds(topo, dict(zip(topo.robot_names, p)), dict(zip(topo.robot_names, c)), a.speed)
                      for p, c in zip(pure[:-1], pure[1:]))
@@ -258,7 +244,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 if os.path.exists(run_dir):
                     shutil.rmtree(run_dir)
                 r = run_mission(a, scale, run_dir, timeout)
-                m = measure(read_log(os.path.join(run_dir, 'episode.jsonl')), topo, a.speed)
+                m = measure(read_episode_log(os.path.join(run_dir, 'episode.jsonl')), topo, a.speed)
                 seq = m.pop('node_sequence')
                 r.update(m, repeat=rep, matches_pure_env=seq == pure)
                 if a.runs_dir:

@@ -217,7 +217,7 @@ def run_case(case: Case, cfg: ReplayConfig, domain: int) -> CaseResult:
     res = CaseResult(case.name, case.policy, 'passable' if case.passable else 'blocked', case.target,
                      case.weight, wall_s=round(time.monotonic() - t0, 2))
     res.state = 'captured' if code == 0 else f'failed (exit {code})'
-    records = _read_log(os.path.join(run_dir, 'episode.jsonl'))
+    records = read_episode_log(os.path.join(run_dir, 'episode.jsonl'))
     steps = [r for r in records if 'robots' in r]
     end = [r for r in records if r.get('event') == 'end']
     if steps:
@@ -236,7 +236,8 @@ def run_case(case: Case, cfg: ReplayConfig, domain: int) -> CaseResult:
     return res
 
 
-def _read_log(path: str) -> List[dict]:
+def read_episode_log(path: str) -> List[dict]:
+    """The records of a sim_bridge ``episode.jsonl`` ([] if missing; unreadable lines skipped)."""
     if not os.path.isfile(path):
         return []
     out = []
