@@ -2,7 +2,7 @@
 #   python scripts/train_lab_demo.py   (all ten seeds, every core)
 #   stage-train --map lab_demo --seed S --config ros2_ws/src/stage_planner/config/train_lab_demo.yaml --out policies/lab_demo/seedS.pt
 # Differs from train_simple_case.yaml (tried on seed 0, 3 min each): critic/encoder lr 3e-3, 32 episodes per update,
-# beta 0.2 -> 0.02, stop after 3 min; actor lr 3e-4 and the tricks below (see train_simple_case.yaml). Keys are TrainConfig fields (stage_planner/train_config.py documents each one).
+# beta 0.2 -> 0.02, stop after 3 min; actor lr 3e-4 and the tricks below (see train_simple_case.yaml), exploring starts in 80 % of the episodes (50 % left seeds 2 and 5 at 5.2). Keys are TrainConfig fields (stage_planner/train_config.py documents each one).
 map: lab_demo
 updates: 1000
 batch_episodes: 32
@@ -30,6 +30,6 @@ eval_episodes: 400
 final_eval_episodes: 10000
 team_distance: true
 expected_capture: true
-explore_frac: 0.5
+explore_frac: 0.8
 explore_mode: goal
 explore_max_steps: 6
