@@ -67,17 +67,6 @@ def exact_optima() -> dict:
             for p in PS}
 
 
-def cpu_model() -> str:
-    try:
-        with open('/proc/cpuinfo') as f:
-            for line in f:
-                if line.startswith('model name'):
-                    return line.split(':', 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or 'unknown'
-
-
 def all_runs(work: str) -> list:
     """Every cached run in ``work`` (several invocations may share it, e.g. one per variant subset)."""
     out = []
@@ -90,6 +79,7 @@ def all_runs(work: str) -> list:
 
 def write_table(runs: list, opt: dict, args, wall: float) -> None:
     import numpy as np
+    from stage_planner import machine
     runs = all_runs(args.work)
     agg = {}
     for r in runs:
@@ -107,7 +97,7 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
                             len(ms), args.episodes, PAPER[v][j], f'{opt[p]:.3f}',
                             f'{np.mean([r["train_wall_s"] for r in rs]):.0f}' if rs else ''])
     lines = ['# Table I reproduction: STAGE ablations on simple_case (mean capture time, lower is better)', '',
-             f'Machine: {os.cpu_count()} CPUs, {cpu_model()}, {platform.platform()}; torch threads 1 per run; '
+             f'Machine: {os.cpu_count()} CPUs, {machine.cpu_model()}, {platform.platform()}; torch threads 1 per run; '
              f'shared with other jobs (run under `nice`).', '',
              'Command(s): ' + ', '.join(f'`{c}`' for c in sorted({r.get('command', '') for r in runs} or {''})), '',
              f'Protocol (ours, reduced): {args.seeds} training seed(s) per cell, training config '

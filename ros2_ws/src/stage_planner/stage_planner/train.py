@@ -149,10 +149,10 @@ class Trainer:
         return blind_observation(self.static, obs) if self.cfg.structure_blind else obs
 
     def exploring_prefix(self, B: int) -> np.ndarray:
-        """``[B]`` int: length of each episode's uniform-random prefix (exploring starts).
+        """``[B]`` int: length of each episode's exploring prefix (exploring starts).
 
         A fraction ``explore_frac`` of the episodes first take ``1..explore_max_steps`` (uniform)
-        uniformly random valid joint actions; their learning starts from the state reached (the
+        exploring actions (:meth:`_explore_probs`); their learning starts from the state reached (the
         belief and knowledge stay exact, so it is a true state of the problem). Why: the
         on-policy gradient only improves states the policy visits; a detour it has stopped taking
         (robot 2's long route on simple_case) is never re-evaluated once entropy has annealed.
@@ -236,7 +236,7 @@ class Trainer:
     def _flat(ro: Dict[str, torch.Tensor], idx: torch.Tensor):
         """Rows ``idx`` of the flattened ``[S*B]`` grid (the live transitions only)."""
         keys = ('team_feat', 'adj', 'lr_adj', 'positions', 'action_nodes', 't', 'self_feat',
-                'action_mask', 'actions', 'act_dist', 'belief', 'act_feat')
+                'action_mask', 'actions', 'alive', 'act_dist', 'belief', 'act_feat')
         return {k: ro[k].flatten(0, 1)[idx] for k in keys if k in ro}
 
     @staticmethod
@@ -334,9 +334,7 @@ class Trainer:
                     adv = adv / (adv[m].std() + 1e-6)
         w = None
         if cfg.expected_capture:   # each step counts with the probability that it is reached
-            w = ro['alive'].flatten()[idx]
-            w = w[sel] if not sel.all() else w
-            w = (w / w.mean().clamp_min(1e-9)).unsqueeze(-1)
+            w = (f['alive'] / f['alive'].mean().clamp_min(1e-9)).unsqueeze(-1)
         a_loss = actor_loss(logp, f['actions'], f['action_mask'], adv, beta, cfg.entropy_estimator, w)
         self.opt_a.zero_grad()
         a_loss.backward()
