@@ -55,3 +55,10 @@ def test_auto_path_switches_above_threshold():
     adj = path_graph_adj(30)
     x = torch.randn(1, 30, 4)
     assert torch.allclose(layer(x, adj), layer(x, adj, sparse=False), atol=1e-5)
+
+
+def test_auto_path_counts_the_whole_batch():
+    """Dense scores grow as B n^2: a training batch of a mid-size map takes the edge-list path."""
+    layer = GATLayer(4, 4, heads=1, sparse_threshold=200)
+    assert not layer.auto_sparse(1, 200) and layer.auto_sparse(1, 201)
+    assert not layer.auto_sparse(64, 17) and layer.auto_sparse(1920, 60)

@@ -128,6 +128,10 @@ def test_max_q_is_brute_force_max(simple):
     ('curriculum_fraction', 0.0, 'curriculum_fraction'),
     ('critic_target', 'bogus', 'critic_target'),
     ('explore_mode', 'bogus', 'explore_mode'),
+    ('imitation', 'exact', 'imitation must be'),
+    ('imitation_weight', -1.0, 'imitation_weight'),
+    ('imitation_steps', -1, 'imitation_steps'),
+    ('imitation_updates', 0, 'imitation_updates'),
 ])
 def test_trick_fields_validated(field, value, words):
     with pytest.raises(ConfigError, match=words):
@@ -148,6 +152,36 @@ def test_all_tricks_train_smoke(simple):
     for k in range(2):
         st = tr.update(k)
         assert np.isfinite(st['critic_loss']) and np.isfinite(st['actor_loss'])
+
+
+def test_imitation_schedule():
+    cfg = TrainConfig(imitation='optimistic', imitation_weight=2.0, imitation_updates=4, updates=10)
+    assert [cfg.imitation_coef(k) for k in (0, 2, 4, 9)] == [2.0, 1.0, 0.0, 0.0]
+    assert TrainConfig().imitation_coef(0) == 0.0          # off by default
+
+
+def test_imitation_teacher_acts_on_the_state_the_actor_saw(simple):
+    """The recorded teacher action of step 0 is the optimistic planner's on the reset observation
+    (not on the next one), and it is always a valid slot."""
+    from stage_planner.baselines import OptimisticPlanner
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=16, imitation='optimistic')
+    tr = Trainer(cfg, simple)
+    ro = tr.rollout()
+    obs0 = SearchEnv(simple, EnvConfig(batch_size=16, seed=cfg.seed)).reset()
+    assert torch.equal(ro['teacher'][0], torch.from_numpy(OptimisticPlanner().act(obs0)))
+    live = ro['live']
+    ok = ro['action_mask'].gather(-1, ro['teacher'].unsqueeze(-1)).squeeze(-1)
+    assert ok[live].all()
+
+
+def test_imitation_lowers_the_teacher_cross_entropy(simple):
+    """Imitation only (policy gradient still in its warm-up): the cross-entropy falls."""
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=16, imitation='optimistic', imitation_updates=50,
+                      imitation_steps=2, critic_warmup=50, lr_actor=3e-3, lr_encoder=3e-3)
+    tr = Trainer(cfg, simple)
+    ces = [tr.update(k)['imitation_ce'] for k in range(8)]
+    assert ces[-1] < 0.7 * ces[0]
+    assert 'actor_loss' in tr.update(8)
 
 
 def test_goal_exploration_walks_shortest_path(simple):

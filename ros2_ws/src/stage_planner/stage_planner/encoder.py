@@ -63,7 +63,7 @@ class _GATStack(nn.Module):
     def forward(self, h: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
         n = adj.shape[-1]
         # one edge-list extraction shared by all layers when they take the sparse path
-        edges = adj.nonzero(as_tuple=True) if self.layers and n > self.layers[0].sparse_threshold else None
+        edges = adj.nonzero(as_tuple=True) if self.layers and self.layers[0].auto_sparse(h.shape[0], n) else None
         for layer in self.layers:
             h = h + F.elu(layer(h, adj, edges=edges))
         return h

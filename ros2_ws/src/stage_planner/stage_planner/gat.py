@@ -54,6 +54,12 @@ class GATLayer(nn.Module):
         nn.init.xavier_uniform_(self.att_src)
         nn.init.xavier_uniform_(self.att_dst)
 
+    def auto_sparse(self, B: int, n: int) -> bool:
+        """The edge-list path once the dense score tensor (B n^2 per head) exceeds one graph of
+        ``sparse_threshold`` nodes: large graphs at inference, and training batches of mid-size maps
+        (measured in ``results/gat_benchmark.md``)."""
+        return B * n * n > self.sparse_threshold ** 2
+
     @property
     def out_dim(self) -> int:
         return self.heads * self.out_ch if self.concat else self.out_ch
@@ -69,7 +75,7 @@ class GATLayer(nn.Module):
         z = self.lin(x).view(B, n, H, C)
         a_src = (z * self.att_src).sum(-1)          # [B, n, H]
         a_dst = (z * self.att_dst).sum(-1)          # [B, n, H]
-        use_sparse = (n > self.sparse_threshold) if sparse is None else sparse
+        use_sparse = self.auto_sparse(B, n) if sparse is None else sparse
         if use_sparse:
             out = self._sparse(z, a_src, a_dst, adj, edges)
         else:

@@ -143,6 +143,10 @@ class Trainer:
         self.map_prior = self.static.prior.copy()                         # [E] the map's own priors
         self.info_bits = binary_entropy_bits(self.static.prior)          # [E]
         self.episodes_done = 0
+        self.teacher = None
+        if cfg.imitation is not None:
+            from .baselines import BASELINES
+            self.teacher = BASELINES[cfg.imitation]()
 
     # ---- rollout --------------------------------------------------------
     def _view(self, obs):
@@ -205,6 +209,8 @@ class Trainer:
             if explore.any():
                 probs = torch.where(explore[:, None, None], self._explore_probs(obs, goals, probs), probs)
             a = torch.multinomial(probs.view(B * N, A), 1, generator=self.gen).view(B, N)
+            if self.teacher is not None:   # on the true observation: a teacher is not structure-blind
+                ot['teacher'] = torch.from_numpy(self.teacher.act(obs))
             obs, rew, _, info = env.step(a.numpy())
             r_info = np.zeros(B)
             for b, e, _ok in info['reveals']:
@@ -236,7 +242,7 @@ class Trainer:
     def _flat(ro: Dict[str, torch.Tensor], idx: torch.Tensor):
         """Rows ``idx`` of the flattened ``[S*B]`` grid (the live transitions only)."""
         keys = ('team_feat', 'adj', 'lr_adj', 'positions', 'action_nodes', 't', 'self_feat',
-                'action_mask', 'actions', 'alive', 'act_dist', 'belief', 'act_feat')
+                'action_mask', 'actions', 'alive', 'act_dist', 'belief', 'act_feat', 'teacher')
         return {k: ro[k].flatten(0, 1)[idx] for k in keys if k in ro}
 
     @staticmethod
@@ -307,7 +313,8 @@ class Trainer:
             for pt, p in zip(self.target.parameters(), self.critic.parameters()):
                 pt.lerp_(p, cfg.target_tau)
         stats = {'critic_loss': float(c_loss.detach()), 'capture_time': float(ro['capture_time'].mean())}
-        if k < cfg.critic_warmup:
+        bc = cfg.imitation_coef(k)
+        if k < cfg.critic_warmup and bc == 0:
             return stats
         # ---- actor (its own steps only: a prefix action was not drawn from pi)
         sel = ro['learn'].flatten()[idx]
@@ -335,15 +342,34 @@ class Trainer:
         w = None
         if cfg.expected_capture:   # each step counts with the probability that it is reached
             w = (f['alive'] / f['alive'].mean().clamp_min(1e-9)).unsqueeze(-1)
-        a_loss = actor_loss(logp, f['actions'], f['action_mask'], adv, beta, cfg.entropy_estimator, w)
-        self.opt_a.zero_grad()
-        a_loss.backward()
-        nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.grad_clip)
-        self.opt_a.step()
+        # the policy gradient waits for the critic's warm-up; imitation (if on) does not
+        a_loss = actor_loss(logp, f['actions'], f['action_mask'], adv, beta, cfg.entropy_estimator, w) \
+            * float(k >= cfg.critic_warmup)
+        if bc > 0:
+            a_loss = a_loss + bc * self._imitation_ce(logp, f)
+        self._actor_step(a_loss)
+        for _ in range(cfg.imitation_steps if bc > 0 else 0):   # supervised steps: the batch can be reused
+            rows = torch.randperm(len(f['teacher']), generator=self.gen)[:cfg.imitation_rows]
+            mb = {kk: v[rows] for kk, v in f.items()}
+            self._actor_step(bc * self._imitation_ce(torch.log_softmax(self.actor(*actor_args(mb)), -1), mb))
+        if bc > 0:
+            stats['imitation_ce'] = self._last_ce
         with torch.no_grad():
             ent = masked_entropy(logp, f['action_mask']).mean()
         stats.update(actor_loss=float(a_loss.detach()), beta=beta, entropy=float(ent))
         return stats
+
+    def _imitation_ce(self, logp: torch.Tensor, f) -> torch.Tensor:
+        """Mean cross-entropy of the teacher's actions under ``logp [R, N, A]`` (``imitation``)."""
+        ce = -logp.gather(-1, f['teacher'].unsqueeze(-1)).mean()
+        self._last_ce = float(ce.detach())
+        return ce
+
+    def _actor_step(self, loss: torch.Tensor) -> None:
+        self.opt_a.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
+        self.opt_a.step()
 
     def policy(self) -> LearnedPolicy:
         return LearnedPolicy(self.actor, self.static, self.cfg.structure_blind)

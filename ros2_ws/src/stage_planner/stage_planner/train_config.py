@@ -67,6 +67,13 @@ class TrainConfig:
     explore_frac: float = 0.0         # fraction of each batch's episodes that begin with a uniform-random prefix (exploring starts; 0: off)
     explore_mode: str = 'uniform'     # prefix actions: 'uniform' random valid actions, or 'goal' (a robot w.p. 1/2 walks a shortest path to a random node, the others follow the actor)
     explore_max_steps: int = 6        # such a prefix lasts 1..explore_max_steps steps (uniform); those steps are not learned from
+    imitation: Optional[str] = None   # teacher planner ('optimistic' | 'conservative', stage_planner.baselines) whose action in every
+                                      # visited state the actor also learns by cross-entropy (DAgger-style; rollouts stay the actor's); None: off
+    imitation_weight: float = 1.0     # weight of that cross-entropy at update 0 (it then decays linearly)
+    imitation_updates: int = 20       # updates over which the imitation weight decays linearly to 0 (a count, not a fraction:
+                                      # a max_minutes budget then still gets the whole imitation phase)
+    imitation_steps: int = 0          # extra cross-entropy-only actor steps per update on the same batch while the weight is > 0
+    imitation_rows: int = 512         # rows (state, robot team) drawn at random for each of those extra steps
     curriculum_p_start: Optional[float] = None  # passability curriculum: vulnerable priors start here and ramp linearly to the map's (None: off)
     curriculum_fraction: float = 0.5  # fraction of the updates the curriculum ramp lasts
     # ---- model
@@ -96,6 +103,12 @@ class TrainConfig:
         span = max(1, int(self.anneal_fraction * self.updates))
         f = min(1.0, update / span)
         return self.beta_start + f * (self.beta_end - self.beta_start)
+
+    def imitation_coef(self, update: int) -> float:
+        """Weight of the imitation cross-entropy at ``update`` (0 when ``imitation`` is off)."""
+        if self.imitation is None:
+            return 0.0
+        return self.imitation_weight * max(0.0, 1.0 - update / max(1, self.imitation_updates))
 
     def curriculum_prior(self, update: int, prior):
         """Vulnerable-edge prior used at ``update`` (``prior``: the map's, scalar or array)."""
@@ -133,6 +146,11 @@ class TrainConfig:
             (self.curriculum_p_start is None or 0.0 <= self.curriculum_p_start <= 1.0,
              'curriculum_p_start must be in [0, 1] or null'),
             (0.0 < self.curriculum_fraction <= 1.0, 'curriculum_fraction must be in (0, 1]'),
+            (self.imitation in (None, 'optimistic', 'conservative'),
+             "imitation must be 'optimistic', 'conservative' or null"),
+            (self.imitation_weight >= 0.0, 'imitation_weight must be >= 0'),
+            (self.imitation_steps >= 0, 'imitation_steps must be >= 0'),
+            (self.imitation_updates >= 1 and self.imitation_rows >= 1, 'imitation_updates and imitation_rows must be >= 1'),
             (self.hidden % self.heads == 0, 'hidden must be divisible by heads'),
             (self.entropy_estimator in ('eq13', 'analytic'), "entropy_estimator must be 'eq13' or 'analytic'"),
             (self.critic_target in ('sarsa', 'joint_max'), "critic_target must be 'sarsa' or 'joint_max'"),
