@@ -143,6 +143,29 @@ def throughput(map_name: str, batch: int, steps: int, with_actor: bool) -> dict:
             'torch_threads': torch.get_num_threads()}
 
 
+def trainer_throughput(map_name: str, updates: int, config: str = '', batch: int = 0) -> dict:
+    """Env steps/s of whole training updates (rollout of B = 64 episodes + critic + actor steps,
+    ``stage_planner.train.Trainer``; the first update, which warms up allocators, is not timed)."""
+    import torch
+    from topo_map.loader import load_map
+    from stage_planner.train import Trainer
+    from stage_planner.train_config import TrainConfig
+    base = TrainConfig.from_yaml(config) if config else TrainConfig()
+    over = {'map': map_name, 'critic_warmup': 0, **({'batch_episodes': batch} if batch else {})}
+    cfg = TrainConfig.from_dict(over, base).validate()
+    topo = load_map(map_name)
+    tr = Trainer(cfg, topo)
+    tr.update(0)
+    steps, t0 = 0, time.perf_counter()
+    for k in range(1, updates + 1):
+        steps += tr.update(k)['env_steps']
+    wall = time.perf_counter() - t0
+    return {'map': map_name, 'n': topo.num_nodes, 'robots': len(topo.scenario.robots), 'batch': cfg.batch_episodes,
+            'what': f'training updates ({os.path.basename(config) or "default TrainConfig"})', 'updates': updates,
+            'env_steps': steps, 'wall_s': wall, 'steps_per_s': steps / wall, 's_per_update': wall / updates,
+            'torch_threads': torch.get_num_threads()}
+
+
 def time_to_quality(cards_glob: str) -> List[dict]:
     """From model cards of simple_case policies: first wall time within 5% of the best/optimum."""
     out = []
@@ -296,6 +319,12 @@ def write_md(res: dict, path: str) -> None:
         L.append(f'| {r["map"]} | {r["n"]} | {r["robots"]} | {r["batch"]} | '
                  f'{"env + obs + actor forward" if r["with_actor"] else "env alone, random actions"} | '
                  f'{r["steps_per_s"]:.0f} | {r["env_s"]:.2f} | {r["policy_s"]:.2f} |')
+    if res.get('trainer'):
+        L += ['', 'Whole training updates (rollout + critic + actor steps, `Trainer.update`, 1 torch thread):', '',
+              '| map | n | N | B | config | updates timed | env steps/s | s / update |', '|---|---|---|---|---|---|---|---|']
+        for r in res['trainer']:
+            L.append(f'| {r["map"]} | {r["n"]} | {r["robots"]} | {r["batch"]} | {r["what"]} | {r["updates"]} | '
+                     f'{r["steps_per_s"]:.0f} | {r["s_per_update"]:.2f} |')
     L += ['', 'Time to quality on simple_case: first point of the greedy training curve (model cards under '
           'policies/, and with `--train-minutes` a run trained by this script, card in a temp dir, curve in '
           'speed.json) within 25 / 10 / 5% of the exact optimum; wall times include the periodic evaluations:', '']
@@ -381,7 +410,7 @@ def main(argv=None) -> int:
     if a.only and os.path.isfile(old_json):
         with open(old_json) as f:
             prev = json.load(f)
-        for k in ('throughput', 'time_to_quality', 'latency', 'sim'):
+        for k in ('throughput', 'trainer', 'time_to_quality', 'latency', 'sim'):
             if k in prev:
                 res[k] = prev[k]
         res['command'] = prev.get('command', '') + ' ; then ' + command
@@ -394,6 +423,12 @@ def main(argv=None) -> int:
                 r = throughput(m, a.batch, a.steps, wa)
                 print(f'throughput {m} actor={wa}: {r["steps_per_s"]:.0f} steps/s', file=sys.stderr, flush=True)
                 res['throughput'].append(r)
+        cfg_dir = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'config')
+        res['trainer'] = []
+        for m, yml in (('simple_case', 'train_simple_case.yaml'), ('office', 'bench_train.yaml')):
+            r = trainer_throughput(m, 1 if a.quick else 5, os.path.join(cfg_dir, yml), batch=8 if a.quick else 0)
+            print(f'trainer {m}: {r["s_per_update"]:.2f} s/update', file=sys.stderr, flush=True)
+            res['trainer'].append(r)
         if a.train_minutes:
             tq = train_to_quality(a.train_minutes, a.out)
             print(f'trained simple_case for {a.train_minutes} min: {tq["updates_run"]} updates', file=sys.stderr)
@@ -412,7 +447,7 @@ def main(argv=None) -> int:
     if 'sim' in parts:
         res['sim'] = sim_rtf(episodes=1 if a.quick else 3)
         print(f'sim: {res["sim"].get("real_time_factor", res["sim"].get("reason"))}', file=sys.stderr)
-    for k, v in (('throughput', []), ('time_to_quality', []), ('latency', []), ('sim', {'measured': False, 'reason': 'not run'})):
+    for k, v in (('throughput', []), ('trainer', []), ('time_to_quality', []), ('latency', []), ('sim', {'measured': False, 'reason': 'not run'})):
         res.setdefault(k, v)
     with open(os.path.join(a.out, 'speed.json'), 'w') as f:
         json.dump(res, f, indent=1, default=float)

@@ -380,6 +380,10 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
         return f'{min(v)}' if min(v) == max(v) else f'{min(v)}-{max(v)}'
     budget = (f'STAGE was trained for only {rng_(upd)} updates ({rng_(eps)} episodes) per policy in this run'
               if upd and eps else 'STAGE was trained with a small budget in this run')
+    tc = _card_train_config(rows)
+    if tc.get('imitation'):
+        budget += (f' ({tc.get("max_minutes")} min each; the first {tc.get("imitation_updates")} updates imitate '
+                   f'the {tc["imitation"]} planner, the rest is STAGE\'s policy gradient)')
     untrained = []
     for r in rows:
         if r['method'] in LEARNED and r.get('policy'):
@@ -403,6 +407,18 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
             'flat at a poor value), so these numbers measure an under-trained policy, not the method'
             + extra + '; the shortest-path planners and the MILP need no training and are strong on these maps because the '
             'target prior is concentrated on a few rooms.')
+
+
+def _card_train_config(rows: List[dict]) -> dict:
+    """The TrainConfig recorded in the first STAGE model card of ``rows`` ({} if none is readable)."""
+    for r in rows:
+        if r['method'] == 'stage' and r.get('policy'):
+            try:
+                with open(os.path.join(REPO, r['policy'][:-3] + '.json')) as f:
+                    return json.load(f).get('train_config') or {}
+            except (OSError, ValueError):
+                continue
+    return {}
 
 
 def _invocations(cfg: BenchConfig) -> List[dict]:
@@ -440,8 +456,33 @@ def prefix_tables(rows: List[dict], maps, sizes, present) -> List[str]:
     return L
 
 
+def record_eval_in_cards(rows: List[dict]) -> None:
+    """Write each learned policy's benchmark evaluation into its model card (``eval``), so the card
+    under policies/ says how well that checkpoint does; idempotent."""
+    from stage_planner.stats import mean_ci95
+    for r in rows:
+        if r['method'] not in LEARNED or not r.get('policy'):
+            continue
+        path = os.path.join(REPO, r['policy'][:-3] + '.json')
+        try:
+            with open(path) as f:
+                card = json.load(f)
+        except (OSError, ValueError):
+            continue
+        mean, half = mean_ci95(np.asarray(r['capture_times'], float))
+        ev = {'mean_capture_time': float(mean), 'ci95': float(half), 'episodes': int(r['episodes']),
+              'capture_rate': float(r['capture_rate']), 'seed': r['eval_seed'], 'horizon': r['horizon'],
+              'evaluator': 'scripts/run_benchmarks.py evaluate_fixed (greedy, the shared episode list)'}
+        if card.get('eval') != ev:
+            card['eval'] = ev
+            with open(path + '.tmp', 'w') as f:
+                json.dump(card, f, indent=1)
+            os.replace(path + '.tmp', path)
+
+
 def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: bool = False) -> None:
     rows = load_raw(cfg)
+    record_eval_in_cards(rows)
     agg = aggregate(rows)
     milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
     os.makedirs(cfg.out, exist_ok=True)
@@ -496,8 +537,14 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
               'horizon it reproduces the exact optimum on small graphs).',
               '- Episode counts differ by method (planners 1,000; MILP and learned fewer): compare on the '
               'same-episode table; its CIs are correspondingly wider.', '']
+    tc = _card_train_config(rows)
     L += ['## Methods', '',
-          '- STAGE: `stage_planner.train.train` (counterfactual PG, bi-scale GAT), greedy policy; '
+          '- STAGE: `stage_planner.train.train` (counterfactual PG, bi-scale GAT), greedy policy'
+          + (f' (trained with `imitation: {tc["imitation"]}`: DAgger-style cross-entropy '
+             'to that planner\'s actions on the learner\'s own rollouts for the first '
+             f'{tc.get("imitation_updates")} updates, then the policy gradient alone; '
+             'the structure-blind baseline gets the same recipe)' if tc.get('imitation') else '')
+          + '; '
           'structure-blind: the same trainer with `ablation=structure_blind` (vulnerable edges always '
           'shown UNKNOWN, no mediators). Policies + model cards: `policies/<map>/<method>_n<N>_s<seed>.{pt,json}`.',
           '- optimistic / conservative SP: `stage_planner.baselines` (greedy belief/(1+distance) goal '

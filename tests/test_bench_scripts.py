@@ -48,6 +48,11 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
     assert again['capture_times'].tolist() == opt['capture_times'][:10]
     # trained policies with model cards
     assert (pol / 'simple_case' / 'stage_n2_s0.pt').exists() and (pol / 'simple_case' / 'stage_n2_s0.json').exists()
+    # ... whose cards carry the benchmark evaluation of exactly that checkpoint
+    card = json.loads((pol / 'simple_case' / 'stage_n2_s0.json').read_text())
+    st = json.loads((out / 'benchmarks_raw' / 'simple_case_n2_stage_s0.json').read_text())
+    assert card['eval']['episodes'] == st['episodes'] == 50
+    assert card['eval']['mean_capture_time'] == pytest.approx(st['mean_capture_time'])
     # resumable: a second run skips everything
     r2 = _run('run_benchmarks.py', '--smoke', '--out', str(out), '--policies', str(pol), timeout=60)
     assert r2.returncode == 0 and '0 configuration(s) to run, 5 already done' in r2.stderr
@@ -100,10 +105,12 @@ def test_bench_speed_quick_run_writes_md_and_json(tmp_path):
     res = json.loads((tmp_path / 'speed.json').read_text())
     assert {t['map'] for t in res['throughput']} == {'simple_case', 'office'}
     assert all(t['steps_per_s'] > 0 for t in res['throughput'])
+    assert [t['map'] for t in res['trainer']] == ['simple_case', 'office']
+    assert all(t['env_steps'] > 0 and t['s_per_update'] > 0 for t in res['trainer'])
     assert [x['n'] for x in res['latency']] == [17, 70]
     assert res['sim']['measured'] is True and res['sim']['real_time_factor'] > 1
     md = (tmp_path / 'speed.md').read_text()
-    assert 'cores' in md and 'RTF' in md and '--quick' in md
+    assert 'cores' in md and 'RTF' in md and '--quick' in md and 'Whole training updates' in md
 
 
 def test_report_only_marks_a_partial_table_reduced(tmp_path):

@@ -147,11 +147,32 @@ def test_all_tricks_train_smoke(simple):
     """Two updates with every trick on run end to end (shapes and code paths, not quality)."""
     cfg = TrainConfig(passable_prob=0.5, updates=2, batch_episodes=8, critic_warmup=0, explore_frac=0.5,
                       curriculum_p_start=0.1, expected_capture=True, critic_target='joint_max',
-                      explore_mode='goal')
+                      explore_mode='goal', explore_learn_followers=True, imitation='conservative',
+                      imitation_steps=1)
     tr = Trainer(cfg, simple)
     for k in range(2):
         st = tr.update(k)
         assert np.isfinite(st['critic_loss']) and np.isfinite(st['actor_loss'])
+
+
+def test_explore_learn_followers_rows(simple):
+    """Goal-mode prefix: with the flag, the explorer's teammates (and only they) are learned from in
+    the prefix, the same robots on every prefix step, and the critic trains on every live step;
+    without it no prefix action is learned from."""
+    base = dict(passable_prob=0.5, batch_episodes=32, explore_frac=1.0, explore_mode='goal', explore_max_steps=3)
+    for flag in (False, True):
+        ro = Trainer(TrainConfig(explore_learn_followers=flag, **base), simple).rollout()
+        pre = ro['live'] & ~ro['learn']                         # [S, B] prefix rows
+        lr = ro['learn_robot']                                   # [S, B, N]
+        assert lr[ro['learn']].all()                            # after the prefix: every robot
+        if not flag:
+            assert not lr[pre].any()
+            continue
+        assert torch.equal(ro['critic_row'], ro['live'])
+        for b in range(32):
+            rows = lr[pre[:, b], b]
+            assert len(rows) >= 1 and (rows == rows[0]).all()    # the same followers all prefix long
+        assert lr[pre].any() and not lr[pre].all()               # some robots follow, some explore
 
 
 def test_imitation_schedule():

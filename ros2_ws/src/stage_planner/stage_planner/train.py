@@ -112,7 +112,8 @@ def actor_loss(logp: torch.Tensor, actions: torch.Tensor, mask: torch.Tensor, ad
     """Negative entropy-regularised policy-gradient surrogate (minimise it).
 
     ``logp [S, N, A]`` masked log-probs, ``actions [S, N]``, ``adv [S, N]`` (no grad), optional
-    ``weight [S, 1]`` per-row weight (the probability the row is reached, ``expected_capture``).
+    ``weight [S, 1]`` or ``[S, N]`` per-row (per-robot) weight (the probability the row is reached,
+    ``expected_capture``; 0 for an explorer's own prefix action).
     ``'eq13'``: ``-mean[(A - beta log pi(a)).detach() * log pi(a)]`` — Eq. 13 with the sampled action;
     ``'analytic'``: ``-mean[A log pi(a) + beta H(pi)]`` — same expected gradient, lower variance.
     """
@@ -190,7 +191,8 @@ class Trainer:
     @torch.no_grad()
     def rollout(self) -> Dict[str, torch.Tensor]:
         """Returns a dict of ``[S, B, ...]`` tensors (S = steps until all B episodes ended);
-        ``learn [S, B]`` marks the live steps taken by the actor (not by an exploring prefix);
+        ``learn [S, B]`` marks the live steps taken by the actor (not by an exploring prefix),
+        ``learn_robot [S, B, N]`` the robots whose actions there are learned from;
         ``critic_row [S, B]`` adds each prefix's last step (critic-only data)."""
         env = self.env
         obs = env.reset()
@@ -198,6 +200,8 @@ class Trainer:
         s = self.static
         # 'goal' exploration: each robot heads for its own random node, or (-1) follows the actor
         goals = np.where(self.np_rng.random((env.B, s.N)) < 0.5, self.np_rng.integers(0, s.n, (env.B, s.N)), -1)
+        follower = torch.from_numpy(goals < 0) if self.cfg.explore_mode == 'goal' \
+            else torch.zeros(env.B, s.N, dtype=torch.bool)          # [B, N] acts from the actor in a prefix
         steps: List[Dict[str, torch.Tensor]] = []
         while not env.done.all():
             live = torch.from_numpy(~env.done)
@@ -221,6 +225,12 @@ class Trainer:
             # the prefix's last step: its action is random but every later one is the actor's, so
             # its return is a sample of Q^pi(s, a) for an action the actor may never take
             ot['critic_row'] = live & torch.from_numpy(prefix <= len(steps) + 1)
+            # learn_robot [B, N]: whose action the actor learns from; with explore_learn_followers
+            # the teammates of a 'goal' explorer learn during the prefix too (and the critic sees it all)
+            ot['learn_robot'] = ot['learn'][:, None].expand(B, N)
+            if self.cfg.explore_learn_followers:
+                ot['learn_robot'] = live[:, None] & (~explore[:, None] | follower)
+                ot['critic_row'] = live
             ot['reward'] = torch.from_numpy(rew.astype(np.float32))
             ot['r_info'] = torch.from_numpy(r_info.astype(np.float32))
             ot['survival'] = torch.from_numpy(info['survival'].astype(np.float32)) if 'survival' in info \
@@ -242,7 +252,7 @@ class Trainer:
     def _flat(ro: Dict[str, torch.Tensor], idx: torch.Tensor):
         """Rows ``idx`` of the flattened ``[S*B]`` grid (the live transitions only)."""
         keys = ('team_feat', 'adj', 'lr_adj', 'positions', 'action_nodes', 't', 'self_feat',
-                'action_mask', 'actions', 'alive', 'act_dist', 'belief', 'act_feat', 'teacher')
+                'action_mask', 'actions', 'alive', 'act_dist', 'belief', 'act_feat', 'teacher', 'learn_robot')
         return {k: ro[k].flatten(0, 1)[idx] for k in keys if k in ro}
 
     @staticmethod
@@ -312,12 +322,13 @@ class Trainer:
         with torch.no_grad():
             for pt, p in zip(self.target.parameters(), self.critic.parameters()):
                 pt.lerp_(p, cfg.target_tau)
-        stats = {'critic_loss': float(c_loss.detach()), 'capture_time': float(ro['capture_time'].mean())}
+        stats = {'critic_loss': float(c_loss.detach()), 'capture_time': float(ro['capture_time'].mean()),
+                 'env_steps': int(ro['live'].sum())}
         bc = cfg.imitation_coef(k)
         if k < cfg.critic_warmup and bc == 0:
             return stats
         # ---- actor (its own steps only: a prefix action was not drawn from pi)
-        sel = ro['learn'].flatten()[idx]
+        sel = f['learn_robot'].any(-1)
         if not sel.all():
             f = {kk: v[sel] for kk, v in f.items()}
             y = y[sel]
@@ -342,6 +353,9 @@ class Trainer:
         w = None
         if cfg.expected_capture:   # each step counts with the probability that it is reached
             w = (f['alive'] / f['alive'].mean().clamp_min(1e-9)).unsqueeze(-1)
+        if not f['learn_robot'].all():   # a prefix explorer's own (non-actor) action is not learned from
+            lr_ = f['learn_robot'].float()
+            w = lr_ if w is None else w * lr_
         # the policy gradient waits for the critic's warm-up; imitation (if on) does not
         a_loss = actor_loss(logp, f['actions'], f['action_mask'], adv, beta, cfg.entropy_estimator, w) \
             * float(k >= cfg.critic_warmup)

@@ -67,6 +67,8 @@ class TrainConfig:
     explore_frac: float = 0.0         # fraction of each batch's episodes that begin with a uniform-random prefix (exploring starts; 0: off)
     explore_mode: str = 'uniform'     # prefix actions: 'uniform' random valid actions, or 'goal' (a robot w.p. 1/2 walks a shortest path to a random node, the others follow the actor)
     explore_max_steps: int = 6        # such a prefix lasts 1..explore_max_steps steps (uniform); those steps are not learned from
+    explore_learn_followers: bool = False  # 'goal' mode: the explorer's teammates (acting from the actor) ARE learned from during
+                                      # the prefix, and the critic trains on every prefix step (what to do while a teammate detours)
     imitation: Optional[str] = None   # teacher planner ('optimistic' | 'conservative', stage_planner.baselines) whose action in every
                                       # visited state the actor also learns by cross-entropy (DAgger-style; rollouts stay the actor's); None: off
     imitation_weight: float = 1.0     # weight of that cross-entropy at update 0 (it then decays linearly)
