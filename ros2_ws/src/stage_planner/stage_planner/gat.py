@@ -13,8 +13,10 @@ softmax over the nonzeros of ``adj``) that computes the same function (tested eq
 Measured forward time of one layer (in 32, 4 heads x 8, B=1, 1 thread, this 2-core Xeon; written to
 ``results/gat_benchmark.md`` by ``python -m stage_planner.gat --out ...``), median ms dense / sparse:
 n=17: 0.16 / 0.24, n=70: 0.22 / 0.29, n=500: 5.7 / 0.64, n=2000: 182 / 4.8 on a quiet machine
-(under load 7 from other jobs: 0.07/0.13, 0.14/0.17, 38/0.78, 622/35). Hence the automatic switch
-to the sparse path above ``sparse_threshold = 200`` nodes.
+(under load 7 from other jobs: 0.07/0.13, 0.14/0.17, 38/0.78, 622/35). A training batch is many
+graphs at once, and there the edge-list path wins already at n = 60 (B = 1920 graphs, forward +
+backward: 858 ms dense vs 327 ms edge list). Hence the automatic rule (:meth:`GATLayer.auto_sparse`):
+the edge-list path once ``B * n^2`` exceeds one graph of ``sparse_threshold = 200`` nodes.
 
 Shapes:
     x:   ``[B, n, F_in]``  node features (B = number of graphs).
@@ -164,6 +166,30 @@ def benchmark(sizes=(17, 70, 500, 2000), reps: int = 20, in_dim: int = 32, out_c
     return rows
 
 
+def benchmark_training_batch(cases=((17, 1280), (60, 1920), (60, 3840)), reps: int = 3, in_dim: int = 32,
+                             out_ch: int = 8, heads: int = 4) -> list:
+    """Best-of-``reps`` forward + backward time (ms) of one layer on a training-sized batch of B graphs
+    of n nodes (B = rows of one update: e.g. 30 steps x 64 episodes on office), dense vs edge-list path,
+    and which one ``auto_sparse`` picks."""
+    torch.manual_seed(0)
+    rows = []
+    for n, B in cases:
+        adj = path_graph_adj(n, B)
+        x = torch.randn(B, n, in_dim, requires_grad=True)
+        layer = GATLayer(in_dim, out_ch, heads)
+        res = {'n': n, 'B': B}
+        for name, sp in (('dense', False), ('sparse', True)):
+            ts = []
+            for _ in range(reps):
+                t0 = time.perf_counter()
+                layer(x, adj, sparse=sp).sum().backward()
+                ts.append((time.perf_counter() - t0) * 1e3)
+            res[name] = min(ts)
+        res['auto'] = 'sparse' if layer.auto_sparse(B, n) else 'dense'
+        rows.append(res)
+    return rows
+
+
 def main() -> None:
     import argparse
     ap = argparse.ArgumentParser(description='Benchmark the GAT layer (dense vs sparse path).')
@@ -175,12 +201,16 @@ def main() -> None:
     lines = ['| n | dense ms | sparse ms | auto path |', '|---|---|---|---|']
     for r in rows:
         lines.append(f"| {r['n']} | {r.get('dense', math.nan):.3f} | {r['sparse']:.3f} | {r['auto']} |")
+    lines += ['', f'Training batches (forward + backward, best of 3, torch threads={args.threads}):', '',
+              '| n | B (graphs) | dense ms | sparse ms | auto path |', '|---|---|---|---|---|']
+    for r in benchmark_training_batch():
+        lines.append(f"| {r['n']} | {r['B']} | {r['dense']:.0f} | {r['sparse']:.0f} | {r['auto']} |")
     text = '\n'.join(lines)
     print(text)
     if args.out:
         with open(args.out, 'w') as f:
-            f.write(f'GAT layer forward, in=32, 4 heads x 8, B=1, torch threads={args.threads}\n\n'
-                    + text + '\n')
+            f.write(f'GAT layer forward, in=32, 4 heads x 8, B=1, torch threads={args.threads} '
+                    f'(`python -m stage_planner.gat --out {args.out}`)\n\n' + text + '\n')
 
 
 if __name__ == '__main__':
