@@ -535,7 +535,9 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
               'shortest-path planner on the same episodes (table above) the likely cause is the short horizon '
               'and the time limit (not separately verified here; the tests check that with a long enough '
               'horizon it reproduces the exact optimum on small graphs).',
-              '- Episode counts differ by method (planners 1,000; MILP and learned fewer): compare on the '
+              '- Episode counts differ by method (' + ', '.join(
+                  f'{LABEL[m]} {min(r["episodes"] for r in rows if r["method"] == m)}'
+                  + (' per seed' if m in LEARNED else '') for m in present) + '): compare on the '
               'same-episode table; its CIs are correspondingly wider.', '']
     tc = _card_train_config(rows)
     L += ['## Methods', '',

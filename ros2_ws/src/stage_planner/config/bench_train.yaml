@@ -6,7 +6,7 @@
 #
 # The budget is wall time (max_minutes): 3 minutes per policy lets the 32 trainings of the benchmark
 # (STAGE 3 seeds + structure-blind 1 seed, 2 maps x 4 team sizes) finish in about an hour on the
-# 2-core machine, two at a time. That is 10-40 updates (N = 5 ... 2), far from convergence on a
+# 2-core machine, two at a time. That is 10-35 updates (N = 5 ... 2), far from convergence on a
 # 60-70 node map; so both learned methods start by imitating the optimistic planner (the
 # `imitation` flag, DAgger-style on their own rollouts) and then continue with STAGE's policy
 # gradient -- the same recipe for both, so the comparison between them stays fair.
