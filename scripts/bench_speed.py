@@ -167,7 +167,8 @@ def trainer_throughput(map_name: str, updates: int, config: str = '', batch: int
 
 
 def time_to_quality(cards_glob: str) -> List[dict]:
-    """From model cards of simple_case policies: first wall time within 5% of the best/optimum."""
+    """From model cards of simple_case policies and the office N=2 benchmark policies: first wall time
+    within 5% of the exact optimum (simple_case) or of the best point on the curve (office)."""
     out = []
     for p in sorted(glob.glob(cards_glob, recursive=True)):
         try:
@@ -177,7 +178,10 @@ def time_to_quality(cards_glob: str) -> List[dict]:
             continue
         if not isinstance(card, dict) or card.get('format') != 'stage_policy':
             continue
-        if (card.get('map') or {}).get('name') != 'simple_case' or not card.get('curve'):
+        m = card.get('map') or {}
+        # simple_case (exact optimum known) and the office N=2 benchmark policies (best on the curve)
+        if not card.get('curve') or not (m.get('name') == 'simple_case'
+                                         or (m.get('name') == 'office' and m.get('num_robots') == 2)):
             continue
         curve = card['curve']
         opt = (card.get('eval') or {}).get('exact_optimum')
@@ -325,9 +329,11 @@ def write_md(res: dict, path: str) -> None:
         for r in res['trainer']:
             L.append(f'| {r["map"]} | {r["n"]} | {r["robots"]} | {r["batch"]} | {r["what"]} | {r["updates"]} | '
                      f'{r["steps_per_s"]:.0f} | {r["s_per_update"]:.2f} |')
-    L += ['', 'Time to quality on simple_case: first point of the greedy training curve (model cards under '
-          'policies/, and with `--train-minutes` a run trained by this script, card in a temp dir, curve in '
-          'speed.json) within 25 / 10 / 5% of the exact optimum; wall times include the periodic evaluations:', '']
+    L += ['', 'Time to quality on simple_case and office (N = 2): first point of the greedy training curve (model '
+          'cards under policies/, and with `--train-minutes` a run trained by this script, card in a temp dir, '
+          'curve in speed.json) within 25 / 10 / 5% of the exact optimum (simple_case) or of the best point on '
+          'the curve (office: no optimum is known; the planners\' scores are in benchmarks.md); wall times include '
+          'the periodic evaluations:', '']
     if res['time_to_quality']:
         for r in res['time_to_quality']:
             ref, curve = r['reference_value'], r.get('curve') or []

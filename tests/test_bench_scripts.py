@@ -98,6 +98,22 @@ def test_synthetic_maps_are_valid_connected_and_deterministic():
         assert 2 <= len(a.vulnerable) and len(a.scenario.robots) == 5       # loader checked connectivity
 
 
+def test_time_to_quality_reads_simple_case_and_office_n2_cards(tmp_path):
+    speed = _load('bench_speed')
+    curve = [{'update': 0, 'episodes': 0, 'mean_capture_time': 20.0, 'wall_s': 1.0},
+             {'update': 5, 'episodes': 320, 'mean_capture_time': 10.4, 'wall_s': 30.0},
+             {'update': 10, 'episodes': 640, 'mean_capture_time': 10.0, 'wall_s': 60.0}]
+    for name, m, eval_ in (('a', {'name': 'simple_case', 'num_robots': 2}, {'exact_optimum': 5.0}),
+                           ('b', {'name': 'office', 'num_robots': 2}, None),
+                           ('c', {'name': 'office', 'num_robots': 3}, None)):
+        (tmp_path / f'{name}.json').write_text(json.dumps({'format': 'stage_policy', 'map': m, 'eval': eval_,
+                                                          'curve': curve, 'wall_time_s': 61.0}))
+    got = {os.path.basename(r['card']): r for r in speed.time_to_quality(str(tmp_path / '*.json'))}
+    assert sorted(got) == ['a.json', 'b.json']                     # office N=3 is not read
+    assert got['a.json']['reference'] == 'exact optimum' and got['a.json']['wall_s_to_within_5pct'] is None
+    assert got['b.json']['reference'] == 'best on curve' and got['b.json']['wall_s_to_within_5pct'] == 30.0
+
+
 @pytest.mark.slow
 def test_bench_speed_quick_run_writes_md_and_json(tmp_path):
     r = _run('bench_speed.py', '--quick', '--out', str(tmp_path), timeout=120)
