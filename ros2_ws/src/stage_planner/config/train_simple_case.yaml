@@ -16,7 +16,7 @@ lambda_info: 0.05
 critic_steps: 2
 td_lambda: 0.8
 target_tau: 0.1
-beta_start: 0.5
+beta_start: 1.0            # strong early exploration: robot 2's long-route chain (nodes 5, 8, 9) must be tried often
 beta_end: 0.02
 anneal_fraction: 0.9
 entropy_estimator: eq13
@@ -30,6 +30,7 @@ final_eval_episodes: 10000
 # ---- the tricks that get the team out of the 'robot 2 probes (3,16)' local optimum (TrainConfig documents each)
 team_distance: true        # coordination features: team's expected distance to the target after each action
 expected_capture: true     # Rao-Blackwellised rollouts: P(not caught) from the exact posterior instead of a sampled capture
-explore_frac: 0.5          # half the episodes start with an exploring prefix ...
+explore_frac: 0.8          # 80 % of the episodes start with an exploring prefix ...
 explore_mode: goal         # ... in which a robot walks to a random node while its teammate follows the actor
 explore_max_steps: 6
+explore_learn_followers: true   # ... and the teammates' own prefix actions are learned from (critic: every step)
