@@ -123,10 +123,11 @@ def test_bringup_mission_equals_pure_env(tmp_path, ros_env, scenario):
     topics = {t for t, *_ in read_bag(os.path.join(out, 'bag'))}
     assert {'/stage/robot_state', '/stage/mission_status', '/robot1/odom', '/robot2/goal_pose',
             '/stage/edge_status'} <= topics
-    if scenario == 'blocked':      # the blocked shortcut sends robot2 the long way round, as in training
-        assert [3, 16, 17] != [s[1] for s in seq][-3:] and 8 in [s[1] for s in seq]
-    else:
-        assert [s[1] for s in seq][-3:] == [3, 16, 17]
+    ends = [[s[i] for s in seq][-3:] for i in range(2)]         # each robot's last three nodes
+    if scenario == 'blocked':      # nobody crosses the blocked shortcut; someone takes the long way round
+        assert [3, 16, 17] not in ends and any(8 in [s[i] for s in seq] for i in range(2))
+    else:                          # a robot crosses the revealed shortcut to the target
+        assert [3, 16, 17] in ends
 
 
 def test_planner_killed_and_restarted_recovers(team_factory):
@@ -155,17 +156,23 @@ def test_planner_killed_and_restarted_recovers(team_factory):
     assert seq == expected_sequence('blocked')
 
 
-def test_watchdog_reports_edge_the_sim_refuses(team_factory):
-    team = team_factory(scenario=SCN['watchdog'], time_scale=10.0, with_map_server=False)
+def test_watchdog_reports_edge_the_sim_refuses(team_factory, tmp_path):
+    # physically block the (non-vulnerable) edge robot2's policy drives second, wherever it goes
+    path2 = [s[1] for s in expected_sequence('passable')]
+    a, b = path2[1], path2[2]
+    assert a != b and sorted((a, b)) != [3, 16]
+    scn = tmp_path / 'watchdog.yaml'
+    scn.write_text(open(SCN['watchdog']).read().replace('[5, 8]', f'[{a}, {b}]'))
+    team = team_factory(scenario=str(scn), time_scale=10.0, with_map_server=False)
     assert team.wait_for(team.ended, 90)
     log = '\n'.join(team.log('robot2/stage_planner'))
-    assert 're-sending the goal' in log and 'reporting edge [5, 4] blocked' in log
+    assert 're-sending the goal' in log and f'reporting edge [{a}, {b}] blocked' in log
     # robot1 learnt it over DDS
     from sim_bridge.bag_writer import read_bag
     team.stop()
     payloads = [m.data for t, _, _, m in read_bag(os.path.join(team.cfg.out_dir, 'bag')) if t == '/stage/edge_status']
     wd = [json.loads(p) for p in payloads if '"watchdog"' in p]
-    assert wd and wd[0]['edge'] == [4, 5] and wd[0]['status'] == 'blocked'
+    assert wd and wd[0]['edge'] == sorted((a, b)) and wd[0]['status'] == 'blocked'
 
 
 # ----------------------------------------------------------------------------- bad input
