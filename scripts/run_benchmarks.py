@@ -386,14 +386,9 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
                    f'the {tc["imitation"]} planner, the rest is STAGE\'s policy gradient)')
     untrained = []
     for r in rows:
-        if r['method'] in LEARNED and r.get('policy'):
-            try:
-                with open(os.path.join(REPO, r['policy'][:-3] + '.json')) as f:
-                    curve = json.load(f).get('curve') or []
-            except (OSError, ValueError):
-                continue
-            if curve and min(curve, key=lambda c: (c['mean_capture_time'], c['update']))['update'] == 0:
-                untrained.append(f'{r["map"]} N={r["team_size"]} {r["method"]}')
+        curve = ((_card(r) or {}).get('curve') or []) if r['method'] in LEARNED else []
+        if curve and min(curve, key=lambda c: (c['mean_capture_time'], c['update']))['update'] == 0:
+            untrained.append(f'{r["map"]} N={r["team_size"]} {r["method"]}')
     extra = ''
     if untrained:
         extra = ('; the kept (best greedy) checkpoint is the untrained initial one for '
@@ -409,16 +404,27 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
             'target prior is concentrated on a few rooms.')
 
 
+def _card_path(row: dict) -> Optional[str]:
+    """The model card of a learned result row's policy (None for planners)."""
+    return os.path.join(REPO, row['policy'][:-3] + '.json') if row.get('policy') else None
+
+
+def _card(row: dict) -> Optional[dict]:
+    """The model card of a learned result row's policy, None if there is none or it is unreadable."""
+    path = _card_path(row)
+    if path is None:
+        return None
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
 def _card_train_config(rows: List[dict]) -> dict:
-    """The TrainConfig recorded in the first STAGE model card of ``rows`` ({} if none is readable)."""
-    for r in rows:
-        if r['method'] == 'stage' and r.get('policy'):
-            try:
-                with open(os.path.join(REPO, r['policy'][:-3] + '.json')) as f:
-                    return json.load(f).get('train_config') or {}
-            except (OSError, ValueError):
-                continue
-    return {}
+    """The TrainConfig recorded in the first readable STAGE model card of ``rows`` ({} if none)."""
+    cards = (_card(r) for r in rows if r['method'] == 'stage')
+    return next(((c.get('train_config') or {}) for c in cards if c is not None), {})
 
 
 def _invocations(cfg: BenchConfig) -> List[dict]:
@@ -461,14 +467,10 @@ def record_eval_in_cards(rows: List[dict]) -> None:
     under policies/ says how well that checkpoint does; idempotent."""
     from stage_planner.stats import mean_ci95
     for r in rows:
-        if r['method'] not in LEARNED or not r.get('policy'):
+        card = _card(r) if r['method'] in LEARNED else None
+        if card is None:
             continue
-        path = os.path.join(REPO, r['policy'][:-3] + '.json')
-        try:
-            with open(path) as f:
-                card = json.load(f)
-        except (OSError, ValueError):
-            continue
+        path = _card_path(r)
         mean, half = mean_ci95(np.asarray(r['capture_times'], float))
         ev = {'mean_capture_time': float(mean), 'ci95': float(half), 'episodes': int(r['episodes']),
               'capture_rate': float(r['capture_rate']), 'seed': r['eval_seed'], 'horizon': r['horizon'],

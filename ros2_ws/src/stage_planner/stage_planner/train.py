@@ -227,10 +227,11 @@ class Trainer:
             ot['critic_row'] = live & torch.from_numpy(prefix <= len(steps) + 1)
             # learn_robot [B, N]: whose action the actor learns from; with explore_learn_followers
             # the teammates of a 'goal' explorer learn during the prefix too (and the critic sees it all)
-            ot['learn_robot'] = ot['learn'][:, None].expand(B, N)
             if self.cfg.explore_learn_followers:
                 ot['learn_robot'] = live[:, None] & (~explore[:, None] | follower)
                 ot['critic_row'] = live
+            else:
+                ot['learn_robot'] = ot['learn'][:, None].expand(B, N)
             ot['reward'] = torch.from_numpy(rew.astype(np.float32))
             ot['r_info'] = torch.from_numpy(r_info.astype(np.float32))
             ot['survival'] = torch.from_numpy(info['survival'].astype(np.float32)) if 'survival' in info \
@@ -360,14 +361,14 @@ class Trainer:
         a_loss = actor_loss(logp, f['actions'], f['action_mask'], adv, beta, cfg.entropy_estimator, w) \
             * float(k >= cfg.critic_warmup)
         if bc > 0:
-            a_loss = a_loss + bc * self._imitation_ce(logp, f)
+            ce = self._imitation_ce(logp, f)
+            a_loss = a_loss + bc * ce
+            stats['imitation_ce'] = float(ce.detach())   # on the whole batch, before this update's steps
         self._actor_step(a_loss)
         for _ in range(cfg.imitation_steps if bc > 0 else 0):   # supervised steps: the batch can be reused
             rows = torch.randperm(len(f['teacher']), generator=self.gen)[:cfg.imitation_rows]
             mb = {kk: v[rows] for kk, v in f.items()}
             self._actor_step(bc * self._imitation_ce(torch.log_softmax(self.actor(*actor_args(mb)), -1), mb))
-        if bc > 0:
-            stats['imitation_ce'] = self._last_ce
         with torch.no_grad():
             ent = masked_entropy(logp, f['action_mask']).mean()
         stats.update(actor_loss=float(a_loss.detach()), beta=beta, entropy=float(ent))
@@ -375,9 +376,7 @@ class Trainer:
 
     def _imitation_ce(self, logp: torch.Tensor, f) -> torch.Tensor:
         """Mean cross-entropy of the teacher's actions under ``logp [R, N, A]`` (``imitation``)."""
-        ce = -logp.gather(-1, f['teacher'].unsqueeze(-1)).mean()
-        self._last_ce = float(ce.detach())
-        return ce
+        return -logp.gather(-1, f['teacher'].unsqueeze(-1)).mean()
 
     def _actor_step(self, loss: torch.Tensor) -> None:
         self.opt_a.zero_grad()
