@@ -252,7 +252,8 @@ def run_task(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optiona
     r = evaluate_fixed(topo, policy, cfg.k(method), cfg.eval_seed, cfg.eval_batch)
     if method == 'milp':
         s = policy.stats
-        extra['milp'] = {'solves': s.solves, 'fallbacks': s.fallbacks, 'time_limited': s.time_limited,
+        extra['milp'] = {'solves': s.solves, 'cache_hits': s.cache_hits, 'fallbacks': s.fallbacks,
+                         'time_limited': s.time_limited,
                          'mean_solve_s': s.seconds / max(s.solves, 1), 'config': dataclasses.asdict(policy.config)}
     ct = r['capture_times']
     out = {'map': topo.name, 'team_size': N, 'method': method, 'seed': seed, 'episodes': int(len(ct)),
@@ -569,7 +570,9 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
           for i in inv] or ['- (no invocation log)']
     if milp:
         mcfg = milp[0]['milp'].get('config', {})
-        L += ['', f'MILP runs: {sum(r["milp"]["solves"] for r in milp)} HiGHS solves over {len(milp)} configurations, '
+        L += ['', f'MILP runs: {sum(r["milp"]["solves"] for r in milp)} HiGHS solves over {len(milp)} configurations '
+              f'({sum(r["milp"].get("cache_hits", 0) for r in milp)} further calls answered from the solution cache: '
+              'episodes that reached the same knowledge share one solve), '
               f'mean {np.mean([r["milp"]["mean_solve_s"] for r in milp]):.3f} s per solve (model build + solve), '
               f'{sum(r["milp"]["time_limited"] for r in milp)} stopped at the time limit with an incumbent, '
               f'{sum(r["milp"]["fallbacks"] for r in milp)} without one (greedy optimistic fallback move); '

@@ -86,7 +86,7 @@ def test_respects_the_action_mask_with_unknown_edges_and_optimistic_variant():
 
 def test_time_out_falls_back_to_a_valid_greedy_optimistic_move():
     topo = load_map('office', ScenarioOverrides(num_robots=3))
-    pl = MilpPlanner(topo, MilpConfig(horizon=6, time_limit=0.0))
+    pl = MilpPlanner(topo, MilpConfig(horizon=6, time_limit=0.0, cache_size=0))
     env = SearchEnv(topo, EnvConfig(batch_size=2, seed=0))
     obs = env.reset()
     a = pl.act(obs, None)
@@ -113,7 +113,8 @@ def test_finished_episodes_are_not_solved():
 
 
 @pytest.mark.parametrize('field,value', [('horizon', 0), ('horizon', 2.5), ('discount', 0.0),
-                                         ('discount', 1.5), ('time_limit', -1.0), ('threads', 0)])
+                                         ('discount', 1.5), ('time_limit', -1.0), ('threads', 0),
+                                         ('cache_size', -1), ('cache_size', 1.5)])
 def test_bad_config_is_one_line_error(field, value):
     topo = path_map()
     with pytest.raises(ValueError) as e:
@@ -132,3 +133,29 @@ def test_frozen_episode_is_not_re_solved():
     obs, _, _, _ = env.step(a1)
     pl.act(obs, None)
     assert pl.stats.solves == 2
+
+
+def test_rows_with_the_same_knowledge_share_one_solve():
+    """Episodes of a batch start from the same knowledge: one solve, the other rows are cache hits
+    with the same action; with cache_size=0 every row is solved (and gets the same answer)."""
+    topo = load_map('office', ScenarioOverrides(num_robots=2))
+    obs = SearchEnv(topo, EnvConfig(batch_size=3, seed=0)).reset()
+    cached = MilpPlanner(topo, MilpConfig(horizon=3))
+    a = cached.act(obs, None)
+    assert (cached.stats.solves, cached.stats.cache_hits) == (1, 2)
+    assert (a == a[0]).all()
+    uncached = MilpPlanner(topo, MilpConfig(horizon=3, cache_size=0))
+    assert np.array_equal(uncached.act(obs, None), a)
+    assert (uncached.stats.solves, uncached.stats.cache_hits) == (3, 0)
+
+
+def test_cache_keeps_at_most_cache_size_states():
+    topo = path_map(n=5, start=3, prior={5: 1.0})
+    env = SearchEnv(topo, EnvConfig(batch_size=1))
+    obs = env.reset()
+    pl = MilpPlanner(topo, MilpConfig(horizon=3, cache_size=1))
+    first = pl.act(obs, None)
+    obs2, _, _, _ = env.step(first)
+    pl.act(obs2, None)               # a new state evicts the first one
+    pl.act(obs, None)
+    assert (pl.stats.solves, pl.stats.cache_hits) == (3, 0) and len(pl._cache) == 1

@@ -10,15 +10,23 @@ at a robot's node is always known, so the executed move is valid either way).
 
 If HiGHS returns no feasible solution within the time limit, the robot takes the greedy optimistic
 move (one step along an optimistic shortest path toward the highest-belief node); ``last_stats``
-counts how often that happened. A batch row whose knowledge (t, positions, statuses, belief) is
-unchanged since the previous call (a finished episode: the env freezes it) reuses the previous
-action instead of re-solving. Implements the ``policy.Policy`` protocol; it is slow (one MILP per
-episode per step): a baseline, not a runtime planner.
+counts how often that happened.
+
+The plan is a function of the team's knowledge alone (t, positions, edge statuses, belief: the
+target's true node enters only through capture), so solutions are memoised by that key
+(``cache_size`` entries, least recently used dropped first). Episodes of an evaluation share their
+knowledge until their reveals differ, so most states recur across a batch: on the office and museum
+benchmarks the cache answers most calls, which is what makes 1,000 MILP episodes affordable. With
+HiGHS deterministic (fixed ``seed``) a cache hit returns what a re-solve would; when a solve stops at
+``time_limit`` the cached answer is the one found the first time (a re-solve under different load
+could differ). A finished episode (the env freezes its knowledge) is a hit too. Implements the
+``policy.Policy`` protocol; a baseline, not a runtime planner.
 """
 from __future__ import annotations
 
 import dataclasses
 import logging
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Dict, List
 
@@ -45,6 +53,7 @@ class MilpConfig:
     threads: int = 1             # HiGHS threads
     optimistic: bool = False     # plan over unknown edges as if passable (executed move is always valid)
     seed: int = 0                # HiGHS random seed
+    cache_size: int = 200_000    # memoised solutions keyed by the team's knowledge (0: solve every call)
 
     def check(self) -> None:
         """Raise ValueError (one line) on a bad field."""
@@ -56,13 +65,17 @@ class MilpConfig:
             raise ValueError('MilpConfig.time_limit, mip_gap and tail_weight must be >= 0')
         if not isinstance(self.threads, int) or self.threads < 1:
             raise ValueError(f'MilpConfig.threads must be an integer >= 1, got {self.threads!r}')
+        if not isinstance(self.cache_size, int) or isinstance(self.cache_size, bool) or self.cache_size < 0:
+            raise ValueError(f'MilpConfig.cache_size must be an integer >= 0, got {self.cache_size!r}')
 
 
 @dataclass
 class MilpStats:
-    """Counters since the planner was built: solves, fallbacks (no incumbent), time-limit hits, seconds."""
+    """Counters since the planner was built: solves, cache hits, fallbacks (no incumbent),
+    time-limit hits, seconds spent solving."""
 
     solves: int = 0
+    cache_hits: int = 0
     fallbacks: int = 0
     time_limited: int = 0
     seconds: float = 0.0
@@ -79,7 +92,7 @@ class MilpPlanner:
         self.prior = topo.vulnerable_prior().astype(np.float64)
         self.T = int(topo.scenario.horizon)
         self.stats = MilpStats()
-        self._last: Dict[int, tuple] = {}   # batch row -> (knowledge key, slots) of the previous call
+        self._cache: OrderedDict = OrderedDict()   # knowledge key -> first nodes [N] (None: fallback)
         log.info('MilpPlanner config: %s', dataclasses.asdict(config))
 
     def plan_graph(self, status: np.ndarray) -> List[np.ndarray]:
@@ -102,30 +115,36 @@ class MilpPlanner:
             if bel.sum() <= 0 or steps_left <= 0:     # captured / finished: the env ignores the action
                 continue
             st = obs.status[b]
-            # a finished episode keeps its knowledge frozen (the env stops advancing it): do not re-solve
             key = (int(obs.t[b]), obs.positions[b].tobytes(), st.tobytes(), bel.tobytes())
-            last = self._last.get(b)
-            if last is not None and last[0] == key:
-                out[b] = last[1]
-                continue
-            w = np.where(st == UNKNOWN, self.prior, (st == PASSABLE).astype(np.float64))
-            gam = transition_matrix(self.topo, w)
-            dist = obs.dist_opt[b] if cfg.optimistic else obs.dist[b]
-            sol = solve_mespp(gam, bel, obs.positions[b], self.plan_graph(st), dist,
-                              min(cfg.horizon, steps_left), cfg.discount, cfg.tail_weight,
-                              cfg.time_limit, cfg.mip_gap, cfg.threads, cfg.seed)
-            s = self.stats
-            s.solves += 1
-            s.seconds += sol.seconds
-            s.statuses[sol.status] = s.statuses.get(sol.status, 0) + 1
-            s.time_limited += int('time limit' in sol.status.lower())
-            if sol.first_nodes is None:
-                s.fallbacks += 1
-                out[b] = greedy_optimistic_slots(obs, b)
+            if key in self._cache:
+                self._cache.move_to_end(key)
+                self.stats.cache_hits += 1
+                nodes = self._cache[key]
             else:
-                out[b] = node_to_slot(obs, b, sol.first_nodes)
-            self._last[b] = (key, out[b].copy())
+                nodes = self._solve(obs, b, steps_left)
+                if cfg.cache_size:
+                    self._cache[key] = nodes
+                    if len(self._cache) > cfg.cache_size:
+                        self._cache.popitem(last=False)
+            out[b] = greedy_optimistic_slots(obs, b) if nodes is None else node_to_slot(obs, b, nodes)
         return out
+
+    def _solve(self, obs: Obs, b: int, steps_left: int):
+        """First move ``[N]`` (node ids) of one MESPP solve for episode b, or None (no incumbent)."""
+        cfg, st, bel = self.config, obs.status[b], obs.belief[b]
+        w = np.where(st == UNKNOWN, self.prior, (st == PASSABLE).astype(np.float64))
+        gam = transition_matrix(self.topo, w)
+        dist = obs.dist_opt[b] if cfg.optimistic else obs.dist[b]
+        sol = solve_mespp(gam, bel, obs.positions[b], self.plan_graph(st), dist,
+                          min(cfg.horizon, steps_left), cfg.discount, cfg.tail_weight,
+                          cfg.time_limit, cfg.mip_gap, cfg.threads, cfg.seed)
+        s = self.stats
+        s.solves += 1
+        s.seconds += sol.seconds
+        s.statuses[sol.status] = s.statuses.get(sol.status, 0) + 1
+        s.time_limited += int('time limit' in sol.status.lower())
+        s.fallbacks += int(sol.first_nodes is None)
+        return None if sol.first_nodes is None else np.asarray(sol.first_nodes).copy()
 
 
 def node_to_slot(obs: Obs, b: int, nodes: np.ndarray) -> np.ndarray:
