@@ -23,6 +23,13 @@ WHAT = {  # card -> (config file, the one change tried)
     'p05_C': ('C.yaml', 'fol08 + batch 128'),
     'p05_D': ('D.yaml', 'fol08 + beta_start 1.0 (now config/train_simple_case.yaml)'),
     'p07_s1': ('D.yaml (= current config)', 'p = 0.7, seed 1'),
+    'p07_s0': ('config/train_simple_case.yaml', 'p = 0.7, seed 0 (the previously committed p07.pt)'),
+    'p07_s2': ('config/train_simple_case.yaml', 'p = 0.7, seed 2 (now policies/simple_case/p07.pt)'),
+    'p07_s3': ('config/train_simple_case.yaml', 'p = 0.7, seed 3'),
+    'p07_s4': ('config/train_simple_case.yaml', 'p = 0.7, seed 4'),
+    'p07_noinfo': ('noinfo.yaml', 'p = 0.7, lambda_info 0 (no information reward)'),
+    'p07_ann075': ('ann075.yaml', 'p = 0.7, anneal_fraction 0.75 (75 updates at the final beta)'),
+    'p07_cur03': ('cur03.yaml', 'p = 0.7, passability curriculum from 0.3 over 90 % of the updates'),
 }
 
 
@@ -39,7 +46,7 @@ def main() -> None:
                     f'{c["updates_run"]} | {c["wall_time_s"]:.0f} | {e["mean_capture_time"]:.3f} ± {e["ci95"]:.3f} | '
                     f'{e["exact_optimum"]:.3f} |')
     m = c['machine']
-    text = ['# simple_case trials at p = 0.5 (and one at 0.7), 2026-12-14', '',
+    text = ['# simple_case trials at p = 0.5 (2026-12-14) and p = 0.7 (2026-12-14/15)', '',
             f'Machine: {m["nproc"]} cores, {m["cpu_model"]}, torch {m["torch"]}, 1 thread per run, two runs at a '
             'time. Not in the table: actor lr 1e-4 (`lr1e4.yaml`), stopped by hand at update 160 with the '
             'greedy policy at 6.149 (`p05_lr1e4.log`).', ''] + rows + [
