@@ -84,6 +84,7 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
     agg = {}
     for r in runs:
         agg.setdefault((r['variant'], r['p']), []).append(r)
+    nseeds = max((len(v) for v in agg.values()), default=0)
     os.makedirs(os.path.dirname(args.md), exist_ok=True)
     with open(args.csv, 'w', newline='') as f:
         w = csv.writer(f)
@@ -97,10 +98,10 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
                             len(ms), args.episodes, PAPER[v][j], f'{opt[p]:.3f}',
                             f'{np.mean([r["train_wall_s"] for r in rs]):.0f}' if rs else ''])
     lines = ['# Table I reproduction: STAGE ablations on simple_case (mean capture time, lower is better)', '',
-             f'Machine: {os.cpu_count()} CPUs, {machine.cpu_model()}, {platform.platform()}; torch threads 1 per run; '
-             f'shared with other jobs (run under `nice`).', '',
+             f'Machine: {os.cpu_count()} CPUs, {machine.cpu_model()}, {platform.platform()}; torch threads 1 per run'
+             + (f'; {args.machine_note}' if args.machine_note else '') + '.', '',
              'Command(s): ' + ', '.join(f'`{c}`' for c in sorted({r.get('command', '') for r in runs} or {''})), '',
-             f'Protocol (ours, reduced): {args.seeds} training seed(s) per cell, training config '
+             f'Protocol (ours, reduced): {nseeds} training seed(s) per cell, training config '
              f'`{os.path.relpath(args.config, REPO)}`' + (f' with updates={args.updates}' if args.updates else '')
              + (f', max_minutes={args.max_minutes}' if args.max_minutes else '')
              + (f', eval_episodes={args.train_eval_episodes}' if args.train_eval_episodes else '')
@@ -131,9 +132,17 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
                                   for j, c in enumerate(cards)) + ' |')
     lines.append('| Exact optimum | ' + ' | '.join(f'{opt[p]:.3f} | –' for p in PS) + ' |')
     lines += ['', '± = standard deviation over training seeds (when more than one).', '',
-              'One training seed per cell is NOT the paper protocol (10 training runs x 1,000 searches); a '
-              'cell is one policy, its 95 % CI is in the per-run list below. Interpretation: README, "Where '
-              'the learner stands".', '',
+              'Training seeds whose policy is within 2 % of the exact optimum (the learning-core target):', '',
+              '| Variant | p = 0.3 | p = 0.5 | p = 0.7 |', '|---|---|---|---|']
+    for v in PAPER:
+        cells = []
+        for p in PS:
+            ms = [r['mean_capture_time'] for r in agg.get((v, p), [])]
+            cells.append(f'{sum(m <= 1.02 * opt[p] for m in ms)} of {len(ms)}' if ms else 'not run')
+        lines.append(f'| {LABEL[v]} | ' + ' | '.join(cells) + ' |')
+    lines += ['', f'{nseeds} training seed(s) per cell, NOT the paper protocol (10 training runs x 1,000 '
+              'searches); each run\'s 95 % CI over its evaluation episodes is in the per-run list below. '
+              'Interpretation: README, "Where the learner stands".', '',
               'Per run (variant, p, seed: mean capture time, updates, training wall s):', '']
     for r in sorted(runs, key=lambda r: (list(PAPER).index(r['variant']), r['p'], r['seed'])):
         lines.append(f'- {r["variant"]}, p={r["p"]}, seed {r["seed"]}: {r["mean_capture_time"]:.3f} '
@@ -153,6 +162,7 @@ def main(argv=None) -> int:
                     help='override TrainConfig.eval_episodes (periodic greedy checks during training)')
     ap.add_argument('--variants', default=','.join(PAPER))
     ap.add_argument('--config', default=CONFIG)
+    ap.add_argument('--machine-note', default='', help='what else ran on the machine (written beside its name)')
     ap.add_argument('--work', default=os.path.join(REPO, 'results', 'table1_runs'))
     ap.add_argument('--md', default=os.path.join(REPO, 'results', 'table1.md'))
     ap.add_argument('--csv', default=os.path.join(REPO, 'results', 'table1.csv'))

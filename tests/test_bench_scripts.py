@@ -142,3 +142,28 @@ def test_report_only_marks_a_partial_table_reduced(tmp_path):
     assert 'STAGE has no results' in md
     csv = (tmp_path / 'benchmarks.csv').read_text().splitlines()
     assert csv[0].startswith('map,team_size,method') and csv[1].startswith('office,2,optimistic,20.0000')
+
+
+def test_table1_counts_seeds_within_two_percent_of_the_optimum(tmp_path):
+    t1 = _load('reproduce_table1')
+    work = tmp_path / 'runs'
+    work.mkdir()
+    opt = {0.3: 5.0, 0.5: 4.6, 0.7: 4.2}
+    for seed, m in enumerate((4.21, 4.40)):        # 4.21 <= 1.02 * 4.2 = 4.284 < 4.40
+        (work / f'none_p07_s{seed}.json').write_text(json.dumps(
+            {'variant': 'none', 'p': 0.7, 'seed': seed, 'mean_capture_time': m, 'ci95': 0.06, 'episodes': 10,
+             'updates_run': 3, 'episodes_trained': 8, 'train_wall_s': 1.0, 'command': 'x'}))
+    md, csv_ = tmp_path / 't.md', tmp_path / 't.csv'
+    args = t1.argparse.Namespace(work=str(work), md=str(md), csv=str(csv_), config=t1.CONFIG, updates=None,
+                                 max_minutes=None, train_eval_episodes=None, episodes=10, machine_note='quiet')
+    t1.write_table([], opt, args, 0.0)
+    text = md.read_text()
+    assert '| STAGE | not run | not run | 1 of 2 |' in text
+    assert '2 training seed(s) per cell' in text and 'quiet' in text
+    assert '4.305 ± 0.095' in text          # mean and SD over the two seeds
+
+
+def test_table1_unknown_variant_is_one_line_error(tmp_path):
+    r = _run('reproduce_table1.py', '--variants', 'none,bogus', '--work', str(tmp_path / 'w'))
+    assert r.returncode == 2 and 'bogus' in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / 'w').exists()
