@@ -63,8 +63,8 @@ class BenchConfig:
     train_updates: Optional[int] = None   # override TrainConfig.updates
     train_minutes: Optional[float] = None  # override TrainConfig.max_minutes
     train_batch: Optional[int] = None     # override TrainConfig.batch_episodes
-    milp_horizon: int = 5           # MilpConfig.horizon
-    milp_time_limit: float = 0.2    # MilpConfig.time_limit, seconds per solve
+    milp_horizon: int = 8           # MilpConfig.horizon
+    milp_time_limit: float = 1.0    # MilpConfig.time_limit, seconds per solve
     milp_gap: float = 0.1           # MilpConfig.mip_gap (absolute, expected capture steps)
     methods: List[str] = field(default_factory=lambda: list(METHODS))  # subset to run
     jobs: int = os.cpu_count() or 1  # parallel worker processes
@@ -398,11 +398,38 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
     if not losses:
         return f'STAGE has the lowest mean capture time in every configuration run ({", ".join(wins)}).'
     return (f'STAGE is NOT the lowest in {len(losses)} of {len(losses) + len(wins)} configurations: '
-            + '; '.join(losses) + f'. Why: {budget}, far below the budget a converged policy on a 60-70 node '
-            'map needs (the greedy training curves in the model cards under policies/ are still falling or '
-            'flat at a poor value), so these numbers measure an under-trained policy, not the method'
-            + extra + '; the shortest-path planners and the MILP need no training and are strong on these maps because the '
-            'target prior is concentrated on a few rooms.')
+            + '; '.join(losses) + f'. Why: {budget}, far below what a converged policy on a 60-70 node '
+            'map needs, so these numbers measure a policy trained for minutes, not the method'
+            + curve_sentence(rows) + extra + '; the shortest-path planners and the MILP need no training, and '
+            f'on these scenarios the target prior sits on {prior_support(rows)}, so heading for the belief mass '
+            'along shortest paths is already a strong policy.')
+
+
+def prior_support(rows: List[dict]) -> str:
+    """'k of n nodes (map), ...' for the maps in ``rows``: where the target can start."""
+    out = []
+    for m in sorted({r['map'] for r in rows}):
+        topo = topo_for(m, 2, 30)
+        out.append(f'{len(topo.scenario.target_prior)} of {topo.num_nodes} nodes ({m})')
+    return ', '.join(out)
+
+
+def curve_sentence(rows: List[dict]) -> str:
+    """What the STAGE policies' periodic greedy evaluations (model-card curves) did, in one clause."""
+    curves = [c for c in (((_card(r) or {}).get('curve') or []) for r in rows if r['method'] == 'stage') if c]
+    if not curves:
+        return ''
+    best = [min(c, key=lambda e: (e['mean_capture_time'], e['update'])) for c in curves]
+    at_end = sum(b['update'] == c[-1]['update'] for b, c in zip(best, curves))
+    drop = [c[-1]['mean_capture_time'] - b['mean_capture_time'] for b, c in zip(best, curves)
+            if b['update'] != c[-1]['update']]
+    text = (f' (periodic greedy evaluations in the model cards: {at_end} of {len(curves)} STAGE policies were '
+            'still at their best at the last evaluation, i.e. improving when the budget ran out')
+    if drop:
+        text += (f'; in the other {len(drop)} the policy gradient had made the greedy policy worse again after '
+                 f'its best evaluation, by {float(np.median(drop)):.1f} moves in the median (the best checkpoint '
+                 'is the one kept and evaluated)')
+    return text + ')'
 
 
 def _card_path(row: dict) -> Optional[str]:

@@ -26,8 +26,8 @@ EXTRA_TEAM = 3   # belief-distance features appended to team_feat (see :func:`be
 
 
 def belief_distance_features(obs: Obs) -> np.ndarray:
-    """``[B, n, EXTRA_TEAM]`` float32 per-node features added by the learning core (adapter on top of
-    OBS_VERSION 1; documented here because the observation module does not carry them):
+    """``[B, n, EXTRA_TEAM]`` float32 per-node features appended to ``team_feat`` (part of OBS_VERSION 1,
+    see the observation module's docstring; pinned by tests/test_obs_version_pin.py):
 
     0. expected hop distance from v to the target under the belief, on G_t:
        ``sum_u b(u) min(d(v, u), n) / n`` (unreachable counts n);

@@ -43,6 +43,15 @@ map neighbour ascending, padding = own node), ``action_mask [B, N, A]`` bool (st
 Raw knowledge is passed through for rule-based planners: ``status``, ``belief``, ``dist`` [B, n, n]
 (G_t hops, inf unreachable), ``dist_opt`` [B, n, n] (optimistic hops). These are the caller's arrays
 (not copies): do not modify them.
+
+What the networks read (also OBS_VERSION 1; computed from the arrays above by
+:func:`stage_planner.learned_policy.obs_tensors`, which every trainer, evaluator and planner node
+goes through): ``team_feat`` with 3 belief-distance channels appended
+(:func:`~stage_planner.learned_policy.belief_distance_features`, ``[B, n, F_TEAM + 3]``) and, for a
+policy whose ``ActorConfig.f_act`` > 0 (``team_distance``), the team-distance channels of
+:mod:`stage_planner.coordination`. Changing any of it changes what a trained actor sees: bump
+OBS_VERSION (checkpoints of the old version are then refused) -- tests/test_obs_version_pin.py pins
+these arrays on fixed states and fails until the pin is updated together with the version.
 """
 from __future__ import annotations
 
