@@ -405,6 +405,17 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
             'along shortest paths is already a strong policy.')
 
 
+def milp_vs_planners(agg: List[dict]) -> str:
+    """Where the MILP's mean is above a shortest-path planner's (same configurations), in one sentence."""
+    by = {(r['map'], r['team_size'], r['method']): r['mean_capture_time'] for r in agg}
+    worse = [f'{m} N={N} ({LABEL[p]})' for (m, N, meth), v in sorted(by.items()) if meth == 'milp'
+             for p in PLANNERS if (m, N, p) in by and by[(m, N, p)] < v]
+    if worse:
+        return ('it is above a shortest-path planner in ' + ', '.join(worse) + ': the short horizon and the '
+                'time limit are the likely cause (not separately verified here).')
+    return 'it is below both shortest-path planners in every configuration run.'
+
+
 def prior_support(rows: List[dict]) -> str:
     """'k of n nodes (map), ...' for the maps in ``rows``: where the target can start."""
     out = []
@@ -561,10 +572,8 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
               f'a {milp[0]["milp"]["config"].get("time_limit")} s budget per solve on a loaded 2-core machine: '
               f'{100.0 * sum(r["milp"]["time_limited"] for r in milp) / max(solves, 1):.0f}% of its solves stopped '
               f'at the time limit and {100.0 * sum(r["milp"]["fallbacks"] for r in milp) / max(solves, 1):.0f}% '
-              'had no incumbent (greedy fallback move), so it is not an optimum; where it loses to a '
-              'shortest-path planner on the same episodes (table above) the likely cause is the short horizon '
-              'and the time limit (not separately verified here; the tests check that with a long enough '
-              'horizon it reproduces the exact optimum on small graphs).',
+              'had no incumbent (greedy fallback move), so it is not an optimum (the tests check that with a '
+              'long enough horizon it reproduces the exact optimum on small graphs); ' + milp_vs_planners(agg),
               '- Episode counts differ by method (' + ', '.join(
                   f'{LABEL[m]} {min(r["episodes"] for r in rows if r["method"] == m)}'
                   + (' per seed' if m in LEARNED else '') for m in present) + '): compare on the '
