@@ -167,3 +167,20 @@ def test_table1_unknown_variant_is_one_line_error(tmp_path):
     r = _run('reproduce_table1.py', '--variants', 'none,bogus', '--work', str(tmp_path / 'w'))
     assert r.returncode == 2 and 'bogus' in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / 'w').exists()
+
+
+def test_report_why_reads_the_curves_and_the_milp_comparison(monkeypatch):
+    rb = _load('run_benchmarks')
+    curves = {'a': [{'update': 0, 'mean_capture_time': 20.0}, {'update': 5, 'mean_capture_time': 15.0}],
+              'b': [{'update': 0, 'mean_capture_time': 20.0}, {'update': 5, 'mean_capture_time': 14.0},
+                    {'update': 10, 'mean_capture_time': 16.0}]}
+    monkeypatch.setattr(rb, '_card', lambda r: {'curve': curves[r['policy']]} if r.get('policy') else None)
+    rows = [{'method': 'stage', 'policy': 'a'}, {'method': 'stage', 'policy': 'b'}, {'method': 'milp'}]
+    text = rb.curve_sentence(rows)
+    assert '1 of 2 STAGE policies were still at their best' in text and 'by 2.0 moves' in text
+    agg = [{'map': 'm', 'team_size': 2, 'method': 'milp', 'mean_capture_time': 12.0},
+           {'map': 'm', 'team_size': 2, 'method': 'optimistic', 'mean_capture_time': 11.0},
+           {'map': 'm', 'team_size': 3, 'method': 'milp', 'mean_capture_time': 9.0},
+           {'map': 'm', 'team_size': 3, 'method': 'conservative', 'mean_capture_time': 10.0}]
+    assert 'm N=2 (optimistic SP)' in rb.milp_vs_planners(agg) and 'N=3' not in rb.milp_vs_planners(agg)
+    assert 'below both' in rb.milp_vs_planners(agg[2:])
