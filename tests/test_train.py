@@ -103,3 +103,20 @@ def test_training_smoke_improves_over_untrained(tmp_path):
     assert rc == 0
     for ext in ('.pt', '.json', '.curve.csv', '.curve.png'):
         assert os.path.isfile(out[:-3] + ext)
+
+
+def test_training_is_deterministic_for_a_seed():
+    """Same config and seed -> bit-identical actor and critic (with every trick of the committed
+    simple-case config on), so a committed policy can be reproduced from its card."""
+    import torch
+    from topo_map.loader import ScenarioOverrides, load_map
+    from stage_planner.train import train
+    yml = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                       'ros2_ws', 'src', 'stage_planner', 'config', 'train_simple_case.yaml')
+    cfg = TrainConfig.from_dict({'passable_prob': 0.7, 'seed': 1, 'updates': 4, 'batch_episodes': 16,
+                                 'eval_every': 2, 'eval_episodes': 20}, TrainConfig.from_yaml(yml)).validate()
+    topo = load_map('simple_case', ScenarioOverrides(passable_prob=0.7))
+    runs = [train(cfg, topo, progress=False, log=lambda s: None)['trainer'] for _ in range(2)]
+    for a, b in ((runs[0].actor, runs[1].actor), (runs[0].critic, runs[1].critic)):
+        sa, sb = a.state_dict(), b.state_dict()
+        assert all(torch.equal(sa[k], sb[k]) for k in sa)
