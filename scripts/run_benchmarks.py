@@ -395,6 +395,8 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
         extra = ('; the kept (best greedy) checkpoint is the untrained initial one for '
                    + ', '.join(untrained) + ' (so STAGE and the structure-blind baseline, which start from the '
                    'same seeded weights, can coincide exactly)')
+    if not losses and not wins:
+        return 'No other method was run in the configurations STAGE was run in, so no comparison can be made.'
     if not losses:
         return f'STAGE has the lowest mean capture time in every configuration run ({", ".join(wins)}).'
     return (f'STAGE is NOT the lowest in {len(losses)} of {len(losses) + len(wins)} configurations: '

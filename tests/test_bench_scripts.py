@@ -184,3 +184,10 @@ def test_report_why_reads_the_curves_and_the_milp_comparison(monkeypatch):
            {'map': 'm', 'team_size': 3, 'method': 'conservative', 'mean_capture_time': 10.0}]
     assert 'm N=2 (optimistic SP)' in rb.milp_vs_planners(agg) and 'N=3' not in rb.milp_vs_planners(agg)
     assert 'below both' in rb.milp_vs_planners(agg[2:])
+
+
+def test_stage_alone_is_not_called_the_lowest():
+    rb = _load('run_benchmarks')
+    agg = [{'map': 'm', 'team_size': 2, 'method': 'stage', 'mean_capture_time': 12.0, 'ci95': 0.5}]
+    text = rb.stage_sentence(agg, [], rb.BenchConfig())
+    assert 'no comparison' in text and 'lowest' not in text
