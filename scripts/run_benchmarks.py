@@ -383,7 +383,9 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
               if upd and eps else 'STAGE was trained with a small budget in this run')
     tc = _card_train_config(rows)
     if tc.get('imitation'):
-        budget += (f' ({tc.get("max_minutes")} min each; the first {tc.get("imitation_updates")} updates imitate '
+        walls = [float(r['train_wall_s']) / 60 for r in rows if r['method'] == 'stage' and r.get('train_wall_s')]
+        took = f'{min(walls):.1f}-{max(walls):.1f} min of training' if walls else 'training'
+        budget += (f' ({took} each, cap {tc.get("max_minutes")} min; the first {tc.get("imitation_updates")} updates imitate '
                    f'the {tc["imitation"]} planner, the rest is STAGE\'s policy gradient)')
     untrained = []
     for r in rows:
