@@ -22,8 +22,8 @@ WHAT = {  # card -> (config file, the one change tried)
     'p05_B': ('B.yaml', 'A + prefixes up to 12 steps'),
     'p05_C': ('C.yaml', 'fol08 + batch 128'),
     'p05_D': ('D.yaml', 'fol08 + beta_start 1.0 (now config/train_simple_case.yaml)'),
-    'p07_s1': ('D.yaml (= current config)', "p = 0.7, seed 1, at 67a653d (Table I's seed-1 run, same config and "
-                                            'trainer, reached 4.181: see the README note on this difference)'),
+    'p07_s1': ('D.yaml (= current config)', 'p = 0.7, seed 1, at 67a653d (re-trained at 61eb05d: identical curve '
+                                            "and evaluation; Table I's 2,000 episodes give this policy 4.181)"),
     'p07_s0': ('config/train_simple_case.yaml', 'p = 0.7, seed 0 (the previously committed p07.pt)'),
     'p07_s2': ('config/train_simple_case.yaml', 'p = 0.7, seed 2 (now policies/simple_case/p07.pt)'),
     'p07_s3': ('config/train_simple_case.yaml', 'p = 0.7, seed 3'),
