@@ -45,11 +45,16 @@ def _states():
     yield 'office_n3_t0', SearchEnv(office, EnvConfig(batch_size=2, seed=1)).reset()
 
 
+@pytest.fixture(scope='module')
+def states():
+    return dict(_states())
+
+
 @pytest.mark.parametrize('name', ['simple_case_t0', 'simple_case_t4', 'office_n3_t0'])
-def test_actor_input_is_pinned_for_this_obs_version(name):
+def test_actor_input_is_pinned_for_this_obs_version(states, name):
     from stage_planner.learned_policy import obs_tensors
     from stage_planner.observation import OBS_VERSION
-    obs = dict(_states())[name]
+    obs = states[name]
     got = _digest(obs_tensors(obs, team_distance=True))
     want = PINS.get(OBS_VERSION, {}).get(name)
     assert got == want, (f'actor input for {name} changed under OBS_VERSION {OBS_VERSION} (digest {got}): '
