@@ -10,4 +10,4 @@ export ROS_HOME="${ROS_HOME:-$ROOT/out/ros_home}" ROS_LOG_DIR="${ROS_LOG_DIR:-$R
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-42}"
 mkdir -p "$ROS_HOME" "$ROS_LOG_DIR"
 cd "$ROOT"
-exec python -m stage_planner.lab_demo "$@"
+exec python -m stage_planner.demo.lab_demo "$@"

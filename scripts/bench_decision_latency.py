@@ -3,7 +3,7 @@
 the goal_pose for the next step published (observation + policy + goal included).
 
 Default (``--mode pure``): the planner cores and the sim core in one process
-(:class:`sim_bridge.loopback.Loopback`), timing ``PlannerCore.on_odom`` calls that end in a goal,
+(:class:`Loopback` of tests/loopback.py), timing ``PlannerCore.on_odom`` calls that end in a goal,
 over many episodes. ``--mode dds``: the real nodes over DDS (stage-bringup), reading each
 planner's own ``decision latency`` log lines (odometry callback entry -> goal published).
 
@@ -25,7 +25,9 @@ import time
 
 import numpy as np
 
-from stage_planner.machine import machine_info as machine
+from stage_planner.core.machine import machine_info as machine
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'tests'))  # loopback
 
 
 
@@ -35,23 +37,23 @@ def make_policy(spec: str, topo):
     (same compute as a trained one); anything else goes through the planner's loader."""
     if spec == 'actor:random':
         import torch
-        from stage_planner.learned_policy import LearnedPolicy
-        from stage_planner.observation import MapStatic
-        from stage_planner.train import build_models
-        from stage_planner.train_config import TrainConfig
+        from stage_planner.learning.learned_policy import LearnedPolicy
+        from stage_planner.core.observation import MapStatic
+        from stage_planner.learning.train import build_models
+        from stage_planner.learning.train_config import TrainConfig
         torch.manual_seed(0)
         static = MapStatic.from_topo(topo)
         actor, _ = build_models(TrainConfig(), static)
         return LearnedPolicy(actor, static)
-    from stage_planner.planner_config import load_policy_spec
+    from stage_planner.runtime.planner_config import load_policy_spec
     return load_policy_spec(spec, topo)
 
 
 def bench_pure(a, topo) -> dict:
-    from sim_bridge.loopback import Loopback
+    from loopback import Loopback
     from sim_bridge.sim_core import SimConfig, SimScenario
-    from stage_planner.planner_config import PlannerConfig
-    from stage_planner.planner_core import SendGoal
+    from stage_planner.runtime.planner_config import PlannerConfig
+    from stage_planner.runtime.planner_core import SendGoal
     policy = make_policy(a.policy, topo)
     lat, episodes, states = [], 0, []
     cfg = PlannerConfig(robot='x', startup_wait_s=0.0, timing=a.timing, nav_timeout_s=1e6, teammate_timeout_s=1e6)
@@ -73,14 +75,14 @@ def bench_pure(a, topo) -> dict:
 
 
 def bench_dds(a, topo) -> dict:
-    from stage_planner import bringup
-    from stage_planner.nodes_spec import BringupConfig
+    from stage_planner.bringup import supervisor as bringup
+    from stage_planner.bringup.nodes_spec import BringupConfig
     lat, cpu, states = [], [], []
     root = a.out or tempfile.mkdtemp(prefix='bench_latency_')
     policy = a.policy
     if policy == 'actor:random':      # the planner nodes load checkpoints: save the random actor as one
-        from stage_planner.checkpoint import save_policy
-        from stage_planner.train_config import TrainConfig
+        from stage_planner.learning.checkpoint import save_policy
+        from stage_planner.learning.train_config import TrainConfig
         os.makedirs(root, exist_ok=True)
         policy = os.path.join(root, 'random_actor.pt')
         save_policy(policy, make_policy('actor:random', topo).actor, topo, TrainConfig())

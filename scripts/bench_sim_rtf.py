@@ -2,7 +2,7 @@
 """Real-time factor of the ROS sim_bridge over DDS: writes ``<out>/sim_rtf.md`` + ``sim_rtf.json``.
 
 For each requested ``--time-scales`` value, one mission of the full stack, started exactly as a
-user does (``python -m stage_planner.bringup``: map server + one planner per robot + sim_bridge,
+user does (``python -m stage_planner.bringup.cli``: map server + one planner per robot + sim_bridge,
 one process each, all over DDS), on a fixed scenario (map, team size, policy, seed), so every run
 plays the same node sequence (checked against the pure environment's rollout).
 
@@ -41,6 +41,7 @@ from typing import List, Optional
 import numpy as np
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(REPO, 'tests'))   # tests/loopback.py: the pure rollout (a test harness)
 PROG = 'bench_sim_rtf.py'
 DEFAULT_SCALES = [1.0, 10.0, 50.0, 100.0, 200.0, 500.0, 1000.0]
 QUICK_SCALES = [200.0]
@@ -126,7 +127,7 @@ def measure(records: List[dict], topo, speed: float) -> dict:
 
 
 def run_mission(a, scale: float, run_dir: str, timeout: float) -> dict:
-    cmd = [sys.executable, '-m', 'stage_planner.bringup', '--map', a.map, '--num-robots', str(a.num_robots),
+    cmd = [sys.executable, '-m', 'stage_planner.bringup.cli', '--map', a.map, '--num-robots', str(a.num_robots),
            '--policy', a.policy, '--seed', str(a.seed), '--time-scale', f'{scale:g}', '--speed', f'{a.speed:g}',
            '--timing', 'lockstep', '--out', run_dir, '--timeout', f'{timeout:g}']
     load = [round(x, 2) for x in os.getloadavg()]
@@ -138,7 +139,7 @@ def run_mission(a, scale: float, run_dir: str, timeout: float) -> dict:
         except subprocess.TimeoutExpired:
             code = None
     total = time.monotonic() - t0
-    shown = ['python', '-m', 'stage_planner.bringup'] + cmd[3:]
+    shown = ['python', '-m', 'stage_planner.bringup.cli'] + cmd[3:]
     return {'requested_time_scale': scale, 'command': ' '.join(shlex.quote(c) for c in shown),
             'bringup_exit': code, 'total_wall_s_incl_startup': round(total, 2), 'loadavg_at_start': load}
 
@@ -156,7 +157,7 @@ def write_md(res: dict, path: str) -> None:
          f'- machine: {m["nproc"]} cores, {m["cpu_model"]}, Python {m["python"]}, torch {m["torch"]}; load average '
          f'at start {m["loadavg"]} (per-mission load averages in sim_rtf.json; the machine is shared with other '
          f'work, so absolute numbers are pessimistic)',
-         f'- stack: `python -m stage_planner.bringup` (map server + {sc["num_robots"]} planners `{sc["policy"]}` '
+         f'- stack: `python -m stage_planner.bringup.cli` (map server + {sc["num_robots"]} planners `{sc["policy"]}` '
          f'+ sim_bridge, one process each, Fast DDS, localhost), timing lockstep, map `{sc["map"]}`, '
          f'{sc["num_robots"]} robots, seed {sc["seed"]}, speed {sc["speed_m_per_s"]:g} m/s, sim odometry tick '
          f'{sc["odom_rate_hz"]:g} Hz; the pure environment plays this scenario in {sc["pure_team_steps"]} team '
@@ -218,16 +219,16 @@ def main(argv: Optional[List[str]] = None) -> int:
     except UsageError as e:
         print(f'{PROG}: error: {e}', file=sys.stderr)
         return 2
-    from sim_bridge.loopback import pure_rollout
+    from loopback import pure_rollout
     from sim_bridge.sim_core import SimConfig, SimScenario
-    from stage_planner.machine import machine_info
-    from stage_planner.planner_config import load_policy_spec
-    from stage_planner.lab_demo import read_episode_log
+    from stage_planner.core.machine import machine_info
+    from stage_planner.runtime.planner_config import load_policy_spec
+    from stage_planner.demo.lab_demo import read_episode_log
     pure = pure_rollout(topo, load_policy_spec(a.policy, topo), SimScenario(seed=a.seed), a.seed)
     pure_drive = sum(driving_seconds(topo, dict(zip(topo.robot_names, p)), dict(zip(topo.robot_names, c)), a.speed)
                      for p, c in zip(pure[:-1], pure[1:]))
     command = f'python scripts/{PROG} ' + ' '.join(shlex.quote(x) for x in (sys.argv[1:] if argv is None else argv))
-    res = {'what': 'sim_bridge real-time factor over DDS (full stack via stage_planner.bringup)',
+    res = {'what': 'sim_bridge real-time factor over DDS (full stack via stage_planner.bringup.cli)',
            'command': command.strip(), 'machine': machine_info(),
            'scenario': {'map': a.map, 'num_robots': len(topo.robot_names), 'policy': a.policy, 'seed': a.seed,
                         'speed_m_per_s': a.speed, 'timing': 'lockstep', 'odom_rate_hz': SimConfig().odom_rate_hz,

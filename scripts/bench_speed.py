@@ -31,7 +31,7 @@ from typing import Dict, List
 
 import numpy as np
 
-from stage_planner.machine import machine_info as machine
+from stage_planner.core.machine import machine_info as machine
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -101,9 +101,9 @@ def synthetic_map(n_nodes: int, num_robots: int = 5, seed: int = 0, name: str = 
 
 def untrained_policy(static, seed: int = 0):
     import torch
-    from stage_planner.learned_policy import LearnedPolicy
-    from stage_planner.train import build_models
-    from stage_planner.train_config import TrainConfig
+    from stage_planner.learning.learned_policy import LearnedPolicy
+    from stage_planner.learning.train import build_models
+    from stage_planner.learning.train_config import TrainConfig
     torch.manual_seed(seed)
     actor, _ = build_models(TrainConfig(), static)
     return LearnedPolicy(actor.eval(), static)
@@ -113,8 +113,8 @@ def untrained_policy(static, seed: int = 0):
 def throughput(map_name: str, batch: int, steps: int, with_actor: bool) -> dict:
     import torch
     from topo_map.loader import load_map
-    from stage_planner.env import EnvConfig, SearchEnv
-    from stage_planner.policy import RandomPolicy
+    from stage_planner.core.env import EnvConfig, SearchEnv
+    from stage_planner.core.policy import RandomPolicy
     topo = load_map(map_name)
     env = SearchEnv(topo, EnvConfig(batch_size=batch, seed=0))
     pol = untrained_policy(env.static) if with_actor else RandomPolicy()
@@ -145,11 +145,11 @@ def throughput(map_name: str, batch: int, steps: int, with_actor: bool) -> dict:
 
 def trainer_throughput(map_name: str, updates: int, config: str = '', batch: int = 0) -> dict:
     """Env steps/s of whole training updates (rollout of B = 64 episodes + critic + actor steps,
-    ``stage_planner.train.Trainer``; the first update, which warms up allocators, is not timed)."""
+    ``stage_planner.learning.train.Trainer``; the first update, which warms up allocators, is not timed)."""
     import torch
     from topo_map.loader import load_map
-    from stage_planner.train import Trainer
-    from stage_planner.train_config import TrainConfig
+    from stage_planner.learning.train import Trainer
+    from stage_planner.learning.train_config import TrainConfig
     base = TrainConfig.from_yaml(config) if config else TrainConfig()
     over = {'map': map_name, 'critic_warmup': 0, **({'batch_episodes': batch} if batch else {})}
     cfg = TrainConfig.from_dict(over, base).validate()
@@ -203,10 +203,10 @@ def train_to_quality(minutes: float, out_dir: str) -> dict:
     """Train STAGE on simple_case for ``minutes`` (default TrainConfig otherwise, 1 thread) and read the
     time-to-quality off its greedy curve against the exact optimum (stationary target)."""
     from topo_map.loader import load_map
-    from stage_planner.checkpoint import save_policy
-    from stage_planner.exact import ExactPlanner
-    from stage_planner.train import train
-    from stage_planner.train_config import TrainConfig
+    from stage_planner.learning.checkpoint import save_policy
+    from stage_planner.planners.exact import ExactPlanner
+    from stage_planner.learning.train import train
+    from stage_planner.learning.train_config import TrainConfig
     topo = load_map('simple_case')
     opt = ExactPlanner(topo).optimal_mean_capture_time()
     cfg = TrainConfig(map='simple_case', max_minutes=minutes, updates=100_000, eval_every=5,
@@ -223,8 +223,8 @@ def train_to_quality(minutes: float, out_dir: str) -> dict:
 # --------------------------------------------------------------------------- (b) latency
 def latency(n_nodes: int, threads: int, reps: int, robots: int = 5) -> dict:
     import torch
-    from stage_planner.env import TeamKnowledge
-    from stage_planner.observation import MapStatic
+    from stage_planner.core.env import TeamKnowledge
+    from stage_planner.core.observation import MapStatic
     torch.set_num_threads(threads)
     topo = synthetic_map(n_nodes, robots)
     static = MapStatic.from_topo(topo)
@@ -259,9 +259,9 @@ def sim_rtf(robots: int = 5, episodes: int = 3, map_name: str = 'office', odom_r
         return {'measured': False, 'reason': f'sim_bridge.sim_core not importable: {type(e).__name__}: {e}'}
     from stage_msgs_py.codec import RobotState
     from topo_map.loader import ScenarioOverrides, load_map
-    from stage_planner.baselines import OptimisticPlanner
-    from stage_planner.env import TeamKnowledge
-    from stage_planner.observation import MapStatic
+    from stage_planner.planners.baselines import OptimisticPlanner
+    from stage_planner.core.env import TeamKnowledge
+    from stage_planner.core.observation import MapStatic
     topo = load_map(map_name, ScenarioOverrides(num_robots=robots))
     static = MapStatic.from_topo(topo)
     pl = OptimisticPlanner()

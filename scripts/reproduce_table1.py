@@ -4,8 +4,8 @@
 For every variant (STAGE, no_bi_scale, no_long_range, no_counterfactual, no_entropy) x p x seed it
 trains with the library trainer from ``config/train_simple_case.yaml`` (reduced budget: see
 ``--updates`` / ``--seeds``), evaluates the greedy policy over ``--episodes`` episodes with
-``stage_planner.evaluate.evaluate`` and writes ``results/table1.md`` + ``results/table1.csv`` with the
-paper's numbers and the exact optimum (``stage_planner.exact``) beside ours. Per-run results are
+``stage_planner.core.evaluate.evaluate`` and writes ``results/table1.md`` + ``results/table1.csv`` with the
+paper's numbers and the exact optimum (``stage_planner.planners.exact``) beside ours. Per-run results are
 cached as JSON under ``--work`` so an interrupted run resumes; the table is rewritten after every run.
 
     nice python scripts/reproduce_table1.py --seeds 1 --updates 200 --episodes 2000
@@ -37,9 +37,9 @@ PS = (0.3, 0.5, 0.7)
 def run_one(variant: str, p: float, seed: int, args) -> dict:
     import torch
     from topo_map.loader import ScenarioOverrides, load_map
-    from stage_planner.evaluate import evaluate
-    from stage_planner.train import train
-    from stage_planner.train_config import TrainConfig
+    from stage_planner.core.evaluate import evaluate
+    from stage_planner.learning.train import train
+    from stage_planner.learning.train_config import TrainConfig
     tc = TrainConfig.from_yaml(args.config)
     over = {'passable_prob': p, 'seed': seed, 'ablation': variant, 'threads': 1}
     if args.updates:
@@ -62,7 +62,7 @@ def run_one(variant: str, p: float, seed: int, args) -> dict:
 
 def exact_optima() -> dict:
     from topo_map.loader import ScenarioOverrides, load_map
-    from stage_planner.exact import ExactPlanner
+    from stage_planner.planners.exact import ExactPlanner
     return {p: ExactPlanner(load_map('simple_case', ScenarioOverrides(passable_prob=p))).optimal_mean_capture_time()
             for p in PS}
 
@@ -79,7 +79,7 @@ def all_runs(work: str) -> list:
 
 def write_table(runs: list, opt: dict, args, wall: float) -> None:
     import numpy as np
-    from stage_planner import machine
+    from stage_planner.core import machine
     runs = all_runs(args.work)
     agg = {}
     for r in runs:
@@ -106,7 +106,7 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
              + (f', max_minutes={args.max_minutes}' if args.max_minutes else '')
              + (f', eval_episodes={args.train_eval_episodes}' if args.train_eval_episodes else '')
              + f'; each trained greedy policy evaluated over {args.episodes} episodes (uncaptured counts T = 20). '
-             'Paper: 10 training runs x 1,000 searches. Exact optimum: `stage_planner.exact` (full-information DP over team knowledge).',
+             'Paper: 10 training runs x 1,000 searches. Exact optimum: `stage_planner.planners.exact` (full-information DP over team knowledge).',
              '', f'Training runs in the table: {len(runs)}; sum of their training wall times '
              f'{sum(r["train_wall_s"] for r in runs) / 60:.1f} min (this invocation: {wall / 60:.1f} min).', '',
              '| Variant | p = 0.3 ours | paper | p = 0.5 ours | paper | p = 0.7 ours | paper |',

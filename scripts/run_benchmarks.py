@@ -3,7 +3,7 @@
 shortest-path planners and the receding-horizon MILP planner (Fig. 5 style).
 
 Per (map, team size N): STAGE and the structure-blind baseline are trained (``--seeds`` seeds each,
-library ``stage_planner.train.train``; policies + model cards under ``--policies/<map>/``), then
+library ``stage_planner.learning.train.train``; policies + model cards under ``--policies/<map>/``), then
 every method is evaluated on the SAME episodes: batch j of ``--eval-batch`` episodes is reset with
 ``Scenario(seed=eval_seed * 1000 + j)`` (edge statuses, target start and target motion draws fixed
 per batch, independent of the policy), so a method evaluated on fewer episodes (``--milp-episodes``,
@@ -33,7 +33,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from stage_planner.machine import machine_info as machine
+from stage_planner.core.machine import machine_info as machine
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BENCH_TRAIN_YAML = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'config', 'bench_train.yaml')
@@ -162,24 +162,6 @@ def topo_for(map_name: str, N: int, horizon: int):
     return load_map(map_name, ScenarioOverrides(num_robots=N, horizon=horizon))
 
 
-def evaluate_fixed(topo, policy, episodes: int, seed: int, batch: int) -> Dict[str, np.ndarray]:
-    """Capture times on the shared episode list: batch j reset with ``Scenario(seed=seed*1000+j)``.
-
-    Returns ``capture_times [episodes]`` int and ``captured [episodes]`` bool (uncaptured counts T).
-    """
-    from stage_planner.env import EnvConfig, Scenario, SearchEnv
-    env = SearchEnv(topo, EnvConfig(batch_size=batch, seed=seed))
-    rng = np.random.default_rng(seed + 1)
-    times, caps = [], []
-    for j in range((episodes + batch - 1) // batch):
-        obs = env.reset(Scenario(seed=seed * 1000 + j))
-        while not env.done.all():
-            obs, _, _, _ = env.step(policy.act(obs, rng, greedy=True))
-        times.append(env.capture_time.copy())
-        caps.append(env.captured.copy())
-    return {'capture_times': np.concatenate(times)[:episodes], 'captured': np.concatenate(caps)[:episodes]}
-
-
 def raw_path(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optional[int]) -> str:
     base = f'{os.path.splitext(os.path.basename(map_name))[0]}_n{N}_{method}'
     return os.path.join(cfg.out, 'benchmarks_raw', base + (f'_s{seed}' if seed is not None else '') + '.json')
@@ -193,9 +175,9 @@ def policy_path(cfg: BenchConfig, map_name: str, N: int, method: str, seed: int)
 def train_learned(cfg: BenchConfig, topo, map_name: str, method: str, seed: int, path: str) -> dict:
     """Train one learned policy with the library trainer and save it with its model card."""
     import torch
-    from stage_planner.checkpoint import save_policy
-    from stage_planner.train import train
-    from stage_planner.train_config import TrainConfig
+    from stage_planner.learning.checkpoint import save_policy
+    from stage_planner.learning.train import train
+    from stage_planner.learning.train_config import TrainConfig
     tc = TrainConfig.from_yaml(cfg.train_config)
     over = {'map': map_name, 'seed': seed}
     if cfg.train_updates is not None:
@@ -231,7 +213,7 @@ def run_task(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optiona
     topo = topo_for(map_name, N, cfg.horizon)
     extra: dict = {}
     if method in LEARNED:
-        from stage_planner.checkpoint import load_policy, read_card
+        from stage_planner.learning.checkpoint import load_policy, read_card
         path = policy_path(cfg, map_name, N, method, seed)
         if not (os.path.isfile(path) and os.path.isfile(path[:-3] + '.json')):
             extra.update(train_learned(cfg, topo, map_name, method, seed, path))
@@ -242,14 +224,16 @@ def run_task(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optiona
         policy = load_policy(path, topo)
         extra['policy'] = os.path.relpath(path, REPO)
     elif method == 'milp':
-        from stage_planner.milp_planner import MilpConfig, MilpPlanner
+        from stage_planner.planners.milp_planner import MilpConfig, MilpPlanner
         policy = MilpPlanner(topo, MilpConfig(horizon=cfg.milp_horizon, time_limit=cfg.milp_time_limit,
                                               mip_gap=cfg.milp_gap))
     else:
-        from stage_planner.baselines import BASELINES
+        from stage_planner.planners.baselines import BASELINES
         policy = BASELINES[method]()
     t1 = time.time()
-    r = evaluate_fixed(topo, policy, cfg.k(method), cfg.eval_seed, cfg.eval_batch)
+    from stage_planner.core.evaluate import evaluate
+    res = evaluate(topo, policy, cfg.k(method), cfg.eval_seed, cfg.eval_batch)
+    r = {'capture_times': res.capture_times, 'captured': res.captured}
     if method == 'milp':
         s = policy.stats
         extra['milp'] = {'solves': s.solves, 'cache_hits': s.cache_hits, 'fallbacks': s.fallbacks,
@@ -296,7 +280,7 @@ def load_raw(cfg: BenchConfig) -> List[dict]:
 
 def aggregate(rows: List[dict]) -> List[dict]:
     """Pool episodes over seeds per (map, team size, method): mean, 95% CI (normal approx.)."""
-    from stage_planner.stats import mean_ci95
+    from stage_planner.core.stats import mean_ci95
     groups: Dict[tuple, List[dict]] = {}
     for r in rows:
         groups.setdefault((r['map'], r['team_size'], r['method']), []).append(r)
@@ -481,7 +465,7 @@ def _invocations(cfg: BenchConfig) -> List[dict]:
 def prefix_tables(rows: List[dict], maps, sizes, present) -> List[str]:
     """Every method on the first K episodes of the shared list, K = the fewest any method ran for that
     (map, N) (learned methods: seed 0): a paired comparison on identical episodes."""
-    from stage_planner.stats import mean_ci95
+    from stage_planner.core.stats import mean_ci95
     L = ['## Same episodes for every method (first K episodes of the shared list)', '',
          'K = the fewest episodes any method ran for that map and team size (learned: seed 0). Same '
          'edge statuses, target starts and target-motion draws for every method.', '']
@@ -508,16 +492,16 @@ def prefix_tables(rows: List[dict], maps, sizes, present) -> List[str]:
 def record_eval_in_cards(rows: List[dict]) -> None:
     """Write each learned policy's benchmark evaluation into its model card (``eval``), so the card
     under policies/ says how well that checkpoint does; idempotent."""
-    from stage_planner.stats import mean_ci95
+    from stage_planner.core.evaluate import eval_record, result_of
     for r in rows:
         card = _card(r) if r['method'] in LEARNED else None
         if card is None:
             continue
         path = _card_path(r)
-        mean, half = mean_ci95(np.asarray(r['capture_times'], float))
-        ev = {'mean_capture_time': float(mean), 'ci95': float(half), 'episodes': int(r['episodes']),
-              'capture_rate': float(r['capture_rate']), 'seed': r['eval_seed'], 'horizon': r['horizon'],
-              'evaluator': 'scripts/run_benchmarks.py evaluate_fixed (greedy, the shared episode list)'}
+        res = result_of(r['capture_times'], np.asarray(r['capture_times']) < r['horizon'])
+        res.capture_rate = float(r['capture_rate'])
+        map_args = ['--map', r['map'], '--num-robots', str(r['team_size']), '--horizon', str(r['horizon'])]
+        ev = eval_record(res, map_args, ['--policy', r['policy']], r['eval_seed'], r['eval_batch'])
         if card.get('eval') != ev:
             card['eval'] = ev
             with open(path + '.tmp', 'w') as f:
@@ -584,7 +568,7 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
               'same-episode table; its CIs are correspondingly wider.', '']
     tc = _card_train_config(rows)
     L += ['## Methods', '',
-          '- STAGE: `stage_planner.train.train` (counterfactual PG, bi-scale GAT), greedy policy'
+          '- STAGE: `stage_planner.learning.train.train` (counterfactual PG, bi-scale GAT), greedy policy'
           + (f' (trained with `imitation: {tc["imitation"]}`: DAgger-style cross-entropy '
              'to that planner\'s actions on the learner\'s own rollouts for the first '
              f'{tc.get("imitation_updates")} updates, then the policy gradient alone; '
@@ -592,9 +576,9 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
           + '; '
           'structure-blind: the same trainer with `ablation=structure_blind` (vulnerable edges always '
           'shown UNKNOWN, no mediators). Policies + model cards: `policies/<map>/<method>_n<N>_s<seed>.{pt,json}`.',
-          '- optimistic / conservative SP: `stage_planner.baselines` (greedy belief/(1+distance) goal '
+          '- optimistic / conservative SP: `stage_planner.planners.baselines` (greedy belief/(1+distance) goal '
           'assignment, shortest path with unknown edges passable / blocked).',
-          '- MILP: `stage_planner.milp_planner.MilpPlanner`, the MESPP program of Asfora, Banfi & Campbell '
+          '- MILP: `stage_planner.planners.milp_planner.MilpPlanner`, the MESPP program of Asfora, Banfi & Campbell '
           '(RA-L 2020) re-solved every step by HiGHS from the current belief and revealed graph, first move '
           'executed. Objective: minimise sum_{t=1..h} gamma^(t-1) sum_v beta[v,t] (the no-capture mass; with '
           'gamma = 1 this is the expected capture time truncated at the planning horizon h, i.e. maximise the '

@@ -46,7 +46,7 @@ def main(argv=None) -> int:
 
     def train(seed: int) -> int:
         out = os.path.join(a.out, f'seed{seed}.pt')
-        cmd = [sys.executable, '-m', 'stage_planner.train', '--map', 'lab_demo', '--seed', str(seed),
+        cmd = [sys.executable, '-m', 'stage_planner.learning.train', '--map', 'lab_demo', '--seed', str(seed),
                '--config', a.config, '--no-progress', '--out', out]
         with open(os.path.join(a.out, f'seed{seed}.train.log'), 'w') as log:
             rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT).returncode

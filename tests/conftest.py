@@ -3,11 +3,19 @@
 Every test that touches DDS takes ``ros_env``: a ROS_DOMAIN_ID of its own (<= 232), discovery
 limited to localhost, and ROS_HOME / ROS_LOG_DIR inside the test's tmp dir. Subprocesses started
 by the test inherit it through ``os.environ``.
+
+tests/ itself is on ``sys.path`` (whatever pytest's import mode): test harness modules that are
+not part of any package (``loopback``) are imported as top-level names.
 """
 import itertools
 import os
+import sys
 
 import pytest
+
+_TESTS = os.path.dirname(os.path.abspath(__file__))
+if _TESTS not in sys.path:
+    sys.path.insert(0, _TESTS)
 
 # Spread pytest-xdist workers / parallel invocations over disjoint domain ranges.
 _BASE = 10 + (os.getpid() % 11) * 20

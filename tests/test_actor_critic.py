@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from stage_planner.actor import Actor, ActorConfig, masked_entropy, masked_log_probs
-from stage_planner.critic import Critic, CriticConfig, counterfactual_baseline
-from stage_planner.encoder import EncoderConfig
-from stage_planner.gat import path_graph_adj
+from stage_planner.learning.actor import Actor, ActorConfig, masked_entropy, masked_log_probs
+from stage_planner.learning.critic import Critic, CriticConfig, counterfactual_baseline
+from stage_planner.learning.encoder import EncoderConfig
+from stage_planner.learning.gat import path_graph_adj
 
 B, N, n, M, A, FT, FS = 3, 2, 7, 2, 4, 6, 3
 
@@ -79,8 +79,8 @@ def test_masked_actions_never_sampled():
 
 
 def test_learned_policy_never_picks_masked_slot():
-    from stage_planner.learned_policy import LearnedPolicy
-    from stage_planner.policy import sample_masked
+    from stage_planner.learning.learned_policy import LearnedPolicy
+    from stage_planner.core.policy import sample_masked
     team, selff, adj, lr, an, mask, pos, t = _inputs(4)
     with torch.no_grad():
         logits = _actor()(team, selff, adj, lr, an, mask, pos, t).double().numpy()
@@ -169,11 +169,10 @@ def test_eq13_entropy_term_increases_entropy_when_advantage_zero():
     assert h1 == pytest.approx(h0)
 
 
-@pytest.mark.parametrize('estimator', ['eq13', 'analytic'])
-def test_trainer_actor_loss_raises_entropy_when_advantage_zero(estimator):
+def test_trainer_actor_loss_raises_entropy_when_advantage_zero():
     """The trainer's loss (Eq. 13) with A = 0: one gradient step increases the policy entropy
-    (Monte-Carlo over many sampled actions for the sampled estimator); beta = 0 gives no gradient."""
-    from stage_planner.train import actor_loss
+    (Monte-Carlo over many sampled actions); beta = 0 gives no gradient."""
+    from stage_planner.learning.train import actor_loss
     torch.manual_seed(0)
     base = torch.tensor([[2.0, 0.5, -1.0, 0.0]])
     mask = torch.tensor([[True, True, True, False]])
@@ -184,36 +183,36 @@ def test_trainer_actor_loss_raises_entropy_when_advantage_zero(estimator):
     g = torch.Generator().manual_seed(1)
     actions = torch.multinomial(logp.detach().exp().view(S, 4), 1, generator=g).view(S, 1)
     adv = torch.zeros(S, 1)
-    actor_loss(logp, actions, m, adv, beta=0.5, estimator=estimator).backward()
+    actor_loss(logp, actions, adv, beta=0.5).backward()
     step = logits.grad.sum(0)                    # total gradient on the shared logits
     h0 = masked_entropy(masked_log_probs(base, mask), mask)
     h1 = masked_entropy(masked_log_probs(base - 0.5 * step, mask), mask)
     assert h1 > h0 + 1e-3
     logits.grad = None
     logp = masked_log_probs(logits, m)
-    actor_loss(logp, actions, m, adv, beta=0.0, estimator=estimator).backward()
+    actor_loss(logp, actions, adv, beta=0.0).backward()
     assert torch.allclose(logits.grad, torch.zeros_like(logits.grad))
 
 
 def test_trainer_actor_loss_follows_advantage():
-    from stage_planner.train import actor_loss
+    from stage_planner.learning.train import actor_loss
     logits = torch.zeros(1, 1, 3, requires_grad=True)
     mask = torch.ones(1, 1, 3, dtype=torch.bool)
     logp = masked_log_probs(logits, mask)
-    actor_loss(logp, torch.tensor([[1]]), mask, torch.tensor([[1.0]]), beta=0.0).backward()
+    actor_loss(logp, torch.tensor([[1]]), torch.tensor([[1.0]]), beta=0.0).backward()
     assert logits.grad[0, 0, 1] < 0 < logits.grad[0, 0, 0]   # descent raises the chosen slot
 
 
 def test_belief_distance_features_small_and_large_paths_agree():
     """The vectorised (n <= 256) and per-episode (large n) paths compute the same features."""
     from topo_map.loader import ScenarioOverrides, load_map
-    from stage_planner.env import EnvConfig, SearchEnv
-    from stage_planner import learned_policy as lp
+    from stage_planner.core.env import EnvConfig, SearchEnv
+    from stage_planner.learning import learned_policy as lp
     topo = load_map('simple_case', ScenarioOverrides(passable_prob=0.5))
     env = SearchEnv(topo, EnvConfig(batch_size=16, seed=3))
     obs = env.reset()
     rng = np.random.default_rng(0)
-    from stage_planner.policy import RandomPolicy
+    from stage_planner.core.policy import RandomPolicy
     for _ in range(3):
         obs, _, _, _ = env.step(RandomPolicy().act(obs, rng))
     small = lp.belief_distance_features(obs)

@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 
 from topo_map.loader import ScenarioOverrides, load_map
-from stage_planner.baselines import BASELINES, ConservativePlanner, OptimisticPlanner, assign_goals
-from stage_planner.env import EnvConfig, Scenario, SearchEnv
-from stage_planner.evaluate import evaluate
-from stage_planner.policy import Policy
+from stage_planner.planners.baselines import BASELINES, ConservativePlanner, OptimisticPlanner, assign_goals
+from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
+from stage_planner.core.evaluate import evaluate
+from stage_planner.core.policy import Policy
 
 
 def test_registry():
@@ -56,7 +56,7 @@ def test_conservative_never_plans_through_unknown_edge():
     # its planning distance is G_t only: it equals BFS over PASSABLE edges (unknown edges excluded)
     env = SearchEnv(topo, EnvConfig(batch_size=1, seed=0))
     obs = env.reset()
-    from stage_planner.observation import hop_distances
+    from stage_planner.core.observation import hop_distances
     usable = obs.status[0] == 1
     assert np.array_equal(planner._dist(obs)[0], hop_distances(topo.num_nodes, topo.edge_index_pairs(), usable))
 
@@ -101,7 +101,7 @@ def test_deterministic_given_obs():
 
 
 def test_policy_helpers_respect_mask():
-    from stage_planner.policy import masked_argmax, sample_masked
+    from stage_planner.core.policy import masked_argmax, sample_masked
     logits = np.array([[5.0, 1.0, 0.0, 9.0]] * 4000)
     mask = np.array([[True, True, True, False]] * 4000)
     assert (masked_argmax(logits, mask) == 0).all()

@@ -43,9 +43,10 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
     # the same episode list: the MILP's episodes are a prefix of the planners' list, so a
     # deterministic planner re-evaluated on the prefix gives the prefix of its capture times
     bench = _load('run_benchmarks')
-    from stage_planner.baselines import BASELINES
-    again = bench.evaluate_fixed(bench.topo_for('simple_case', 2, 20), BASELINES['optimistic'](), 10, 7, 25)
-    assert again['capture_times'].tolist() == opt['capture_times'][:10]
+    from stage_planner.planners.baselines import BASELINES
+    from stage_planner.core.evaluate import evaluate
+    again = evaluate(bench.topo_for('simple_case', 2, 20), BASELINES['optimistic'](), 10, 7, 25)
+    assert again.capture_times.tolist() == opt['capture_times'][:10]
     # trained policies with model cards
     assert (pol / 'simple_case' / 'stage_n2_s0.pt').exists() and (pol / 'simple_case' / 'stage_n2_s0.json').exists()
     # ... whose cards carry the benchmark evaluation of exactly that checkpoint
@@ -53,6 +54,13 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
     st = json.loads((out / 'benchmarks_raw' / 'simple_case_n2_stage_s0.json').read_text())
     assert card['eval']['episodes'] == st['episodes'] == 50
     assert card['eval']['mean_capture_time'] == pytest.approx(st['mean_capture_time'])
+    # ... and the stage-eval command stored with it reproduces that number exactly
+    import contextlib, io, shlex
+    from stage_planner.cli import eval as eval_cli
+    buf = io.StringIO()
+    with contextlib.chdir(REPO), contextlib.redirect_stdout(buf):
+        assert eval_cli.main(shlex.split(card['eval']['command'])[1:] + ['--json']) == 0
+    assert json.loads(buf.getvalue())['mean_capture_time'] == card['eval']['mean_capture_time']
     # resumable: a second run skips everything
     r2 = _run('run_benchmarks.py', '--smoke', '--out', str(out), '--policies', str(pol), timeout=60)
     assert r2.returncode == 0 and '0 configuration(s) to run, 5 already done' in r2.stderr

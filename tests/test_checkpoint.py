@@ -6,11 +6,11 @@ import pytest
 import torch
 
 from topo_map.loader import ScenarioOverrides, load_map
-from stage_planner.checkpoint import CheckpointError, card_path, load_policy, save_policy
-from stage_planner.env import EnvConfig, SearchEnv
-from stage_planner.policy import Policy
-from stage_planner.train import build_models
-from stage_planner.train_config import TrainConfig
+from stage_planner.learning.checkpoint import CheckpointError, card_path, load_policy, save_policy
+from stage_planner.core.env import EnvConfig, SearchEnv
+from stage_planner.core.policy import Policy
+from stage_planner.learning.train import build_models
+from stage_planner.learning.train_config import TrainConfig
 
 
 @pytest.fixture(scope='module')
@@ -20,7 +20,7 @@ def topo():
 
 @pytest.fixture
 def ckpt(tmp_path, topo):
-    from stage_planner.observation import MapStatic
+    from stage_planner.core.observation import MapStatic
     torch.manual_seed(0)
     cfg = TrainConfig(passable_prob=0.5, hidden=16, heads=2)
     actor, _ = build_models(cfg, MapStatic.from_topo(topo))
@@ -44,7 +44,7 @@ def test_round_trip_same_actions(ckpt, topo):
     assert isinstance(pol, Policy)
     env = SearchEnv(topo, EnvConfig(batch_size=8, seed=1))
     obs = env.reset()
-    from stage_planner.learned_policy import LearnedPolicy
+    from stage_planner.learning.learned_policy import LearnedPolicy
     ref = LearnedPolicy(actor).logits(obs)
     assert np.allclose(pol.logits(obs), ref)
     a = pol.act(obs, np.random.default_rng(0))
@@ -144,7 +144,7 @@ def test_broken_architecture_entry(ckpt, topo):
 
 
 def test_evaluate_runs_loaded_policy(ckpt, topo):
-    from stage_planner.evaluate import evaluate
+    from stage_planner.core.evaluate import evaluate
     path, _ = ckpt
     r = evaluate(topo, load_policy(path, topo), episodes=50, seed=0, batch=50)
     assert 0 <= r.mean_capture_time <= 20

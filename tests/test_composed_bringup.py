@@ -1,4 +1,4 @@
-"""``stage-bringup --in-process`` (stage_planner.composed_bringup): every node of a mission in one
+"""``stage-bringup --in-process`` (stage_planner.bringup.composed_bringup): every node of a mission in one
 process over DDS. The lab-demo test checks its paths against the pure environment; here: the CLI
 contract (bad input: one line, exit 2, nothing written), each node's own parameters and namespace,
 wall timeout, SIGINT, and a node that cannot start."""
@@ -16,7 +16,7 @@ SCN = os.path.join(ROOT, 'sim_bridge', 'config', 'simple_blocked.yaml')
 
 
 def composed(args):
-    return [sys.executable, '-m', 'stage_planner.composed_bringup', *args]
+    return [sys.executable, '-m', 'stage_planner.bringup.composed_bringup', *args]
 
 
 def last_record(out):

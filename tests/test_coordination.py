@@ -1,4 +1,4 @@
-"""Team-distance features (stage_planner.coordination) against brute force, and their wiring."""
+"""Team-distance features (stage_planner.learning.coordination) against brute force, and their wiring."""
 import itertools
 
 import numpy as np
@@ -6,11 +6,11 @@ import pytest
 import torch
 
 from topo_map.loader import ScenarioOverrides, load_map
-from stage_planner import coordination as co
-from stage_planner.env import EnvConfig, Scenario, SearchEnv
-from stage_planner.learned_policy import LearnedPolicy, actor_args, obs_tensors
-from stage_planner.train import build_models
-from stage_planner.train_config import TrainConfig
+from stage_planner.learning import coordination as co
+from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
+from stage_planner.learning.learned_policy import LearnedPolicy, actor_args, obs_tensors
+from stage_planner.learning.train import build_models
+from stage_planner.learning.train_config import TrainConfig
 
 
 @pytest.fixture(scope='module')
@@ -80,7 +80,7 @@ def test_lab_map_feature_prefers_the_uncovered_target():
 
 def test_actor_with_team_distance_end_to_end(office_obs):
     obs = office_obs
-    from stage_planner.observation import MapStatic
+    from stage_planner.core.observation import MapStatic
     topo = load_map('office', ScenarioOverrides(num_robots=3))
     static = MapStatic.from_topo(topo)
     actor, critic = build_models(TrainConfig(team_distance=True), static)

@@ -2,8 +2,8 @@
 import pytest
 import torch
 
-from stage_planner.encoder import BiScaleEncoder, EncoderConfig, TimeEmbedding
-from stage_planner.gat import path_graph_adj
+from stage_planner.learning.encoder import BiScaleEncoder, EncoderConfig, TimeEmbedding
+from stage_planner.learning.gat import path_graph_adj
 
 
 def _enc(**kw):

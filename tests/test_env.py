@@ -7,9 +7,9 @@ import pytest
 from topo_map.belief import transition_matrix
 from topo_map.graph_state import EdgeStatus, GraphState, all_pairs_hops
 from topo_map.loader import ScenarioOverrides, load_map, map_from_dict, map_to_dict
-from stage_planner.env import EnvConfig, Knowledge, Scenario, SearchEnv, TeamKnowledge
-from stage_planner.observation import MapStatic
-from stage_planner.policy import RandomPolicy
+from stage_planner.core.env import EnvConfig, Knowledge, Scenario, SearchEnv, TeamKnowledge
+from stage_planner.core.observation import MapStatic
+from stage_planner.core.policy import RandomPolicy
 
 
 def tiny_map(edges, vulnerable=(), robots=(1,), prior=None, motion=None, horizon=20, n=None):

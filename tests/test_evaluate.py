@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from topo_map.loader import load_map
-from stage_planner.baselines import ConservativePlanner
-from stage_planner.evaluate import evaluate, main
-from stage_planner.policy import RandomPolicy
-from stage_planner.stats import Z95, mean_ci95
+from stage_planner.planners.baselines import ConservativePlanner
+from stage_planner.core.evaluate import evaluate
+from stage_planner.cli.eval import main
+from stage_planner.core.policy import RandomPolicy
+from stage_planner.core.stats import Z95, mean_ci95
 
 KEYS = {'mean_capture_time', 'ci95', 'capture_rate', 'episodes', 'map', 'map_hash', 'policy', 'baseline',
         'passable_prob', 'seed', 'seconds'}
@@ -48,12 +49,41 @@ def test_evaluate_counts_and_reproducible():
     assert (r1.capture_times <= topo.scenario.horizon).all()
 
 
+def test_episode_list_is_shared_by_policies():
+    """Batch j replays Scenario(seed*1000+j) whatever the policy does: two different planners see
+    the same target starts and edge statuses, and a prefix of the episodes is a prefix of the list."""
+    from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
+    topo = load_map('simple_case')
+    env = SearchEnv(topo, EnvConfig(batch_size=20))
+    env.reset(Scenario(seed=5 * 1000 + 1))
+    want = env.target.copy()
+    a = evaluate(topo, RandomPolicy(), episodes=40, seed=5, batch=20)
+    b = evaluate(topo, ConservativePlanner(), episodes=40, seed=5, batch=20)
+    short = evaluate(topo, ConservativePlanner(), episodes=25, seed=5, batch=20)
+    assert np.array_equal(short.capture_times, b.capture_times[:25])
+    assert not np.array_equal(a.capture_times, b.capture_times)
+    env.reset(Scenario(seed=5 * 1000 + 1))
+    assert np.array_equal(env.target, want)
+
+
+def test_cli_milp_baseline(capsys):
+    """The MILP through the same evaluator and flags as every other method."""
+    rc, out, err = run(['--map', 'simple_case', '--baseline', 'milp', '--episodes', '6', '--batch', '6',
+                        '--milp-horizon', '4', '--milp-time-limit', '2', '--json'], capsys)
+    assert rc == 0, err
+    d = json.loads(out)
+    assert d['policy'] == 'milp' and d['milp']['horizon'] == 4 and d['episodes'] == 6
+    assert 0 < d['mean_capture_time'] <= 20
+
+
 def test_evaluate_rejects_bad_args():
     topo = load_map('simple_case')
     with pytest.raises(ValueError, match='episodes'):
         evaluate(topo, RandomPolicy(), episodes=0)
     with pytest.raises(ValueError, match='batch'):
         evaluate(topo, RandomPolicy(), episodes=5, batch=0)
+    with pytest.raises(ValueError, match='raise batch'):
+        evaluate(topo, RandomPolicy(), episodes=2000, batch=1)
 
 
 def test_cli_json(capsys):
@@ -85,7 +115,10 @@ def test_cli_exact_baseline(capsys):
 
 @pytest.mark.parametrize('argv, needle', [
     (['--map', 'nowhere', '--baseline', 'random'], 'not a shipped map'),
-    (['--map', 'simple_case', '--baseline', 'nope'], 'unknown baseline'),
+    (['--map', 'simple_case', '--baseline', 'nope'], 'unknown planner'),
+    (['--map', 'simple_case', '--baseline', 'milp', '--milp-horizon', '0'], 'horizon must be an integer >= 1'),
+    (['--map', 'simple_case', '--baseline', 'milp', '--milp-time-limit', 'soon'], 'invalid float'),
+    (['--map', 'simple_case', '--policy', 'nope.pt'], 'no such checkpoint file'),
     (['--map', 'simple_case'], 'required'),
     (['--map', 'simple_case', '--baseline', 'random', '--policy', 'x.pt'], 'not allowed'),
     (['--baseline', 'random'], 'required'),
@@ -119,20 +152,20 @@ def test_cli_bad_map_file(capsys, tmp_path):
 
 
 def test_module_subprocess():
-    r = subprocess.run([sys.executable, '-m', 'stage_planner.evaluate', '--map', 'lab_demo', '--baseline',
+    r = subprocess.run([sys.executable, '-m', 'stage_planner.cli.eval', '--map', 'lab_demo', '--baseline',
                         'optimistic', '--episodes', '40', '--json'], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and KEYS <= set(json.loads(r.stdout))
-    r = subprocess.run([sys.executable, '-m', 'stage_planner.evaluate', '--map', 'lab_demo'],
+    r = subprocess.run([sys.executable, '-m', 'stage_planner.cli.eval', '--map', 'lab_demo'],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.count('\n') == 1 and 'Traceback' not in r.stderr
 
 
 def _untrained_checkpoint(tmp_path, topo):
-    ckpt = pytest.importorskip('stage_planner.checkpoint')
-    train = pytest.importorskip('stage_planner.train')
-    from stage_planner.observation import MapStatic
-    from stage_planner.train_config import TrainConfig
-    actor, _ = train.build_models(TrainConfig(), MapStatic.from_topo(topo))   # the trainer's architecture
+    ckpt = pytest.importorskip('stage_planner.learning.checkpoint')
+    from stage_planner.learning.models import build_models
+    from stage_planner.core.observation import MapStatic
+    from stage_planner.learning.train_config import TrainConfig
+    actor, _ = build_models(TrainConfig(), MapStatic.from_topo(topo))   # the trainer's architecture
     path = str(tmp_path / 'untrained.pt')
     ckpt.save_policy(path, actor, topo)
     return path
@@ -157,7 +190,7 @@ class _Broken:
 
 
 def test_cli_policy_crash_is_one_line(capsys, monkeypatch):
-    import stage_planner.evaluate as ev
-    monkeypatch.setattr(ev, '_load_policy', lambda args, topo: _Broken())
+    import stage_planner.cli.eval as ev
+    monkeypatch.setattr(ev, 'resolve', lambda spec, topo, milp=None: _Broken())
     rc, out, err = run(['--map', 'simple_case', '--baseline', 'random', '--episodes', '4'], capsys)
     assert rc == 2 and 'broken' in err and 'RuntimeError' in err and err.count('\n') == 1 and out == ''

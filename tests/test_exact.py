@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from topo_map.loader import ScenarioOverrides, load_map, map_from_dict
-from stage_planner.env import EnvConfig, Scenario, SearchEnv
-from stage_planner.evaluate import evaluate
-from stage_planner.exact import ExactError, ExactPlanner, ExactPolicy, main
+from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
+from stage_planner.core.evaluate import evaluate
+from stage_planner.planners.exact import ExactError, ExactPlanner, ExactPolicy
+from stage_planner.cli.exact import main
 
 
 def tiny_map(edges, vulnerable=(), robots=(1,), prior=None, horizon=20, motion='stationary'):
@@ -136,7 +137,7 @@ def test_cli_bad_input_one_line_exit_2(capsys, argv, needle):
 
 
 def test_cli_subprocess_no_traceback():
-    r = subprocess.run([sys.executable, '-m', 'stage_planner.exact', '--map', 'museum'],
+    r = subprocess.run([sys.executable, '-m', 'stage_planner.cli.exact', '--map', 'museum'],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.count('\n') == 1 and 'Traceback' not in r.stderr
 

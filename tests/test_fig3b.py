@@ -19,7 +19,7 @@ POLICY = os.path.join(REPO, 'policies', 'simple_case', 'p05.pt')
 
 def _decision_after_reveal(policy, topo, passable: bool):
     """(state at the first decision after the reveal, joint next nodes chosen there)."""
-    from stage_planner.env import EnvConfig, Scenario, SearchEnv
+    from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
     env = SearchEnv(topo, EnvConfig(batch_size=1, seed=0))
     sc = Scenario.from_ids(topo, passable=[(3, 16)] if passable else [], blocked=[] if passable else [(3, 16)],
                            target=17, seed=0)
@@ -36,8 +36,8 @@ def _decision_after_reveal(policy, topo, passable: bool):
 
 
 def test_team_decision_after_reveal_adapts_and_lowers_capture_time():
-    from stage_planner.checkpoint import load_policy
-    from stage_planner.exact import ExactPlanner
+    from stage_planner.learning.checkpoint import load_policy
+    from stage_planner.planners.exact import ExactPlanner
     topo = load_map('simple_case', ScenarioOverrides(passable_prob=0.5))
     pol = load_policy(POLICY, topo)
     planner = ExactPlanner(topo)

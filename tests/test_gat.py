@@ -1,7 +1,7 @@
 """GAT layer: shapes, masking, dense == sparse path."""
 import torch
 
-from stage_planner.gat import GATLayer, path_graph_adj
+from stage_planner.learning.gat import GATLayer, path_graph_adj
 
 
 def _rand_adj(B, n, p=0.2, seed=0):

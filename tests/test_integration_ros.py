@@ -13,11 +13,11 @@ import time
 
 import pytest
 
-from sim_bridge.loopback import pure_rollout
+from loopback import pure_rollout
 from sim_bridge.sim_core import load_scenario
-from stage_planner import bringup
-from stage_planner.nodes_spec import BringupConfig, command, node_list, params_yaml
-from stage_planner.planner_config import load_policy_spec
+from stage_planner.bringup import supervisor as bringup
+from stage_planner.bringup.nodes_spec import BringupConfig, command, node_list, params_yaml
+from stage_planner.runtime.planner_config import load_policy_spec
 from topo_map.loader import load_map
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), '..'))

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from stage_planner import lab_demo
+from stage_planner.demo import lab_demo
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 POLICY = os.path.join(ROOT, 'policies', 'lab_demo', 'seed0.pt')
@@ -61,7 +61,7 @@ def test_case_weights_sum_to_one():
     (['--jobs', 'many'], "invalid int value: 'many'"),
 ])
 def test_bad_flags_one_line_exit_2(args, expected, tmp_path):
-    p = subprocess.run([sys.executable, '-m', 'stage_planner.lab_demo', '--out', str(tmp_path / 'o'), *args],
+    p = subprocess.run([sys.executable, '-m', 'stage_planner.demo.lab_demo', '--out', str(tmp_path / 'o'), *args],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()

@@ -1,12 +1,12 @@
-"""Receding-horizon MESPP MILP planner (stage_planner.milp_planner / milp_model)."""
+"""Receding-horizon MESPP MILP planner (stage_planner.planners.milp_planner / milp_model)."""
 import numpy as np
 import pytest
 
 from topo_map.loader import ScenarioOverrides, load_map, map_from_dict
-from stage_planner.env import EnvConfig, Scenario, SearchEnv
-from stage_planner.exact import ExactPlanner
-from stage_planner.milp_planner import MilpConfig, MilpPlanner, greedy_optimistic_slots
-from stage_planner.policy import Policy
+from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
+from stage_planner.planners.exact import ExactPlanner
+from stage_planner.planners.milp_planner import MilpConfig, MilpPlanner, greedy_optimistic_slots
+from stage_planner.core.policy import Policy
 
 
 def path_map(n=7, start=3, prior=None, motion='stationary', vulnerable=(), horizon=20, robots=1):

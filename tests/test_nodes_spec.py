@@ -6,8 +6,8 @@ import sys
 import pytest
 import yaml
 
-from stage_planner import bringup
-from stage_planner.nodes_spec import (BringupConfig, MIN_TEAMMATE_TIMEOUT_S, command, node_list, params_yaml,
+from stage_planner.bringup import cli, supervisor as bringup
+from stage_planner.bringup.nodes_spec import (BringupConfig, MIN_TEAMMATE_TIMEOUT_S, command, node_list, params_yaml,
                                       scaled_timeout)
 
 LAUNCH = os.path.join(os.path.dirname(__file__), '..', 'ros2_ws', 'src', 'stage_planner', 'launch')
@@ -23,8 +23,8 @@ def load_launch(name):
 def test_default_node_list():
     specs = node_list(BringupConfig(time_scale=20.0, out_dir='/tmp/x'))
     assert [(s.module, s.namespace) for s in specs] == [
-        ('topo_map.map_server_node', ''), ('stage_planner.planner_node', '/robot1'),
-        ('stage_planner.planner_node', '/robot2'), ('sim_bridge.sim_node', '')]
+        ('topo_map.map_server_node', ''), ('stage_planner.ros.planner_node', '/robot1'),
+        ('stage_planner.ros.planner_node', '/robot2'), ('sim_bridge.sim_node', '')]
     p1 = specs[1].params
     assert p1['robot'] == 'robot1' and p1['policy'] == 'baseline:optimistic' and p1['timing'] == 'lockstep'
     assert p1['nav_timeout_s'] == scaled_timeout(20.0, 20.0) and p1['teammate_timeout_s'] == MIN_TEAMMATE_TIMEOUT_S
@@ -36,7 +36,7 @@ def test_default_node_list():
 def test_num_robots_override_and_extra_params():
     specs = node_list(BringupConfig(map='office', num_robots=4, with_map_server=False,
                                     planner_params=(('nav_timeout_s', 3.0),)))
-    planners = [s for s in specs if s.module == 'stage_planner.planner_node']
+    planners = [s for s in specs if s.module == 'stage_planner.ros.planner_node']
     assert len(planners) == 4 and all(s.params['nav_timeout_s'] == 3.0 and s.params['num_robots'] == 4
                                       for s in planners)
     assert len({s.namespace for s in planners}) == 4
@@ -56,7 +56,7 @@ def test_robot_launch_file_is_one_planner():
     mod = load_launch('stage_robot.launch.py')
     specs = mod.node_specs({'robot': 'robot2', 'map': 'simple_case'})
     assert specs == node_list(BringupConfig(robots=('robot2',), with_sim=False, with_map_server=False))
-    assert [(s.module, s.namespace) for s in specs] == [('stage_planner.planner_node', '/robot2')]
+    assert [(s.module, s.namespace) for s in specs] == [('stage_planner.ros.planner_node', '/robot2')]
 
 
 def test_launch_file_never_imports_launch_at_module_level():
@@ -71,7 +71,7 @@ def test_params_yaml_and_command():
     doc = yaml.safe_load(params_yaml(s))
     assert doc['/**']['ros__parameters'] == s.params
     cmd = command(s, '/p.yaml', 'py')
-    assert cmd == ['py', '-m', 'stage_planner.planner_node', '--ros-args', '-r', '__node:=stage_planner',
+    assert cmd == ['py', '-m', 'stage_planner.ros.planner_node', '--ros-args', '-r', '__node:=stage_planner',
                    '-r', '__ns:=/robot1', '--params-file', '/p.yaml']
 
 
@@ -84,7 +84,7 @@ def test_params_yaml_and_command():
     (['--num-robots', '-2'], '--num-robots'),
 ])
 def test_bringup_bad_arguments_one_line(capsys, argv, needle):
-    assert bringup.main(argv) == 2
+    assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0] and err[0].startswith('stage-bringup: error:')
 
@@ -93,7 +93,7 @@ def test_stop_all_escalates_sigint_sigterm(tmp_path):
     """A child that ignores SIGINT is stopped by the SIGTERM that follows; one that handles SIGINT
     exits on it. Logs are streamed with the child's label."""
     import time
-    from stage_planner.nodes_spec import NodeSpec
+    from stage_planner.bringup.nodes_spec import NodeSpec
     stubborn = ("import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); print('up', flush=True); "
                 "time.sleep(60)")
     polite = "import time; print('up', flush=True); time.sleep(60)"

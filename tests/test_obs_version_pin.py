@@ -28,7 +28,7 @@ def _digest(ot) -> str:
 
 
 def _states():
-    from stage_planner.env import EnvConfig, Scenario, SearchEnv
+    from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
     topo = load_map('simple_case', ScenarioOverrides(passable_prob=0.5))
     env = SearchEnv(topo, EnvConfig(batch_size=1, seed=0))
     obs = env.reset(Scenario.from_ids(topo, passable=[(3, 16)], target=17, seed=0))
@@ -52,8 +52,8 @@ def states():
 
 @pytest.mark.parametrize('name', ['simple_case_t0', 'simple_case_t4', 'office_n3_t0'])
 def test_actor_input_is_pinned_for_this_obs_version(states, name):
-    from stage_planner.learned_policy import obs_tensors
-    from stage_planner.observation import OBS_VERSION
+    from stage_planner.learning.learned_policy import obs_tensors
+    from stage_planner.core.observation import OBS_VERSION
     obs = states[name]
     got = _digest(obs_tensors(obs, team_distance=True))
     want = PINS.get(OBS_VERSION, {}).get(name)

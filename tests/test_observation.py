@@ -4,8 +4,8 @@ import pytest
 
 from topo_map.graph_state import EdgeStatus, GraphState
 from topo_map.loader import load_map
-from stage_planner.env import EnvConfig, SearchEnv, TeamKnowledge
-from stage_planner.observation import (F_SELF, F_TEAM, OBS_VERSION, MapStatic, build_observation,
+from stage_planner.core.env import EnvConfig, SearchEnv, TeamKnowledge
+from stage_planner.core.observation import (F_SELF, F_TEAM, OBS_VERSION, MapStatic, build_observation,
                                        hop_distances)
 from topo_map.graph_state import all_pairs_hops
 
@@ -154,7 +154,7 @@ def test_robot_permutation_permutes_per_robot_fields():
     env = SearchEnv(topo, EnvConfig(batch_size=4, seed=1))
     env.reset()
     rng = np.random.default_rng(0)
-    from stage_planner.policy import RandomPolicy
+    from stage_planner.core.policy import RandomPolicy
     obs = env.knowledge.observation()
     for _ in range(6):
         obs, *_ = env.step(RandomPolicy().act(obs, rng))

@@ -1,6 +1,6 @@
 """Pure planner step machine: decisions equal the pure environment, lockstep / async timing,
 teammate timeouts, holding on capture, rejected messages and odometry, probes, restart records,
-watchdog — all without DDS (planner cores + sim core joined in-process by sim_bridge.loopback)."""
+watchdog — all without DDS (planner cores + sim core joined in-process by tests/loopback.py)."""
 import dataclasses
 import json
 import math
@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from sim_bridge.loopback import Loopback, pure_rollout
+from loopback import Loopback, pure_rollout
 from sim_bridge.sim_core import scenario_from_dict
 from stage_msgs_py.codec import EdgeStatus, MissionStatus, RobotState, TargetFound, to_json
-from stage_planner.baselines import BASELINES
-from stage_planner.planner_config import PlannerConfig
-from stage_planner.planner_core import Log, Phase, PlannerCore, Publish, RuntimeKnowledge, SendGoal
+from stage_planner.planners.baselines import BASELINES
+from stage_planner.runtime.planner_config import PlannerConfig
+from stage_planner.runtime.planner_core import Log, Phase, PlannerCore, Publish, RuntimeKnowledge, SendGoal
 from topo_map.loader import load_map
 
 CFG = PlannerConfig(robot='robot1', startup_wait_s=0.0, probe_timeout_s=0.5, teammate_timeout_s=5.0,
@@ -327,11 +327,11 @@ def test_checkpoint_policy_through_the_runtime(topo, tmp_path):
     """A learned actor loaded from a checkpoint (the path the planner node takes for policy:=FILE.pt)
     drives the runtime to exactly the pure environment's nodes."""
     import torch
-    from stage_planner.checkpoint import save_policy
-    from stage_planner.observation import MapStatic
-    from stage_planner.planner_config import load_policy_spec
-    from stage_planner.train import build_models
-    from stage_planner.train_config import TrainConfig
+    from stage_planner.learning.checkpoint import save_policy
+    from stage_planner.core.observation import MapStatic
+    from stage_planner.runtime.planner_config import load_policy_spec
+    from stage_planner.learning.train import build_models
+    from stage_planner.learning.train_config import TrainConfig
     torch.manual_seed(1)
     actor, _ = build_models(TrainConfig(), MapStatic.from_topo(topo))
     path = str(tmp_path / 'rand.pt')

@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from stage_planner.planner_config import (ConfigError, PlannerConfig, from_mapping, load_map_for, load_policy_spec,
+from stage_planner.runtime.planner_config import (ConfigError, PlannerConfig, from_mapping, load_map_for, load_policy_spec,
                                           validate)
 
 
@@ -68,7 +68,7 @@ def test_policy_specs(tmp_path):
 
 # ----------------------------------------------------------------------------- the node itself
 def run_node(args, timeout=60):
-    cmd = [sys.executable, '-m', 'stage_planner.planner_node', '--ros-args'] + args
+    cmd = [sys.executable, '-m', 'stage_planner.ros.planner_node', '--ros-args'] + args
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=os.environ.copy())
 
 
@@ -92,7 +92,7 @@ def test_node_exits_with_one_line(ros_env, args, needle):
 def test_resume_record_rules(tmp_path):
     """A saved record is used only if recent and of a running mission (a finished one starts fresh)."""
     import json
-    from stage_planner.planner_node import read_resume
+    from stage_planner.ros.planner_node import read_resume
     f = tmp_path / 'r.json'
     assert read_resume(str(f), 600.0, 1000.0) is None                     # missing
     f.write_text('{broken')

@@ -1,4 +1,4 @@
-"""stage-report-edge: input validation (no DDS) and delivery to a real subscriber."""
+"""stage-report-edge (topo_map.report_edge): input validation (no DDS) and delivery to a real subscriber."""
 import signal
 import subprocess
 import sys
@@ -6,9 +6,9 @@ import time
 
 import pytest
 
-from stage_msgs_py import report_edge
+from topo_map import report_edge
 
-CLI = [sys.executable, '-m', 'stage_msgs_py.report_edge']
+CLI = [sys.executable, '-m', 'topo_map.report_edge']
 
 
 @pytest.mark.parametrize('args,fragment', [

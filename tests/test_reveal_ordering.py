@@ -13,12 +13,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from sim_bridge.loopback import Loopback, pure_rollout
+from loopback import Loopback, pure_rollout
 from sim_bridge.sim_core import SimConfig, SimCore, SimScenario, scenario_from_dict
 from stage_msgs_py.codec import EdgeStatus, RobotState, to_json
-from stage_planner.baselines import BASELINES
-from stage_planner.planner_config import PlannerConfig
-from stage_planner.planner_core import Log, Phase, PlannerCore, Publish, RuntimeKnowledge, SendGoal
+from stage_planner.planners.baselines import BASELINES
+from stage_planner.runtime.planner_config import PlannerConfig
+from stage_planner.runtime.planner_core import Log, Phase, PlannerCore, Publish, RuntimeKnowledge, SendGoal
 from topo_map.graph_state import EdgeStatus as ES
 from topo_map.loader import ScenarioOverrides, load_map
 

@@ -148,7 +148,7 @@ def test_target_motion_uses_env_rng(topo):
     """random-walk target: the sim's target sequence is the env's for the same seed and moves."""
     import dataclasses
     from topo_map.map_model import TargetMotion
-    from stage_planner.env import EnvConfig, Scenario, SearchEnv
+    from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
     walk = dataclasses.replace(topo, scenario=dataclasses.replace(topo.scenario, target_motion=TargetMotion('random_walk')),
                                _index={})
     sim = SimCore(walk, SimScenario(seed=5), SimConfig())

@@ -5,8 +5,9 @@ import sys
 
 import pytest
 
-from stage_planner.train_config import ABLATIONS, ConfigError, TrainConfig
-from stage_planner import train as train_mod
+from stage_planner.learning.train_config import ABLATIONS, ConfigError, TrainConfig
+from stage_planner.learning import train as train_mod
+from stage_planner.cli import train as train_cli
 
 
 def test_ablation_flags():
@@ -62,21 +63,21 @@ def test_validate():
 ])
 def test_cli_bad_flags_one_line_exit_2(tmp_path, capsys, argv, words):
     out = str(tmp_path / 'x.pt')
-    assert train_mod.main(argv + ['--out', out]) == 2
+    assert train_cli.main(argv + ['--out', out]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and words in err, err
     assert not os.path.exists(out)
 
 
 def test_cli_bad_out(tmp_path, capsys):
-    assert train_mod.main(['--out', str(tmp_path / 'x.txt')]) == 2
+    assert train_cli.main(['--out', str(tmp_path / 'x.txt')]) == 2
     assert '.pt' in capsys.readouterr().err
-    assert train_mod.main(['--out', str(tmp_path / 'nodir' / 'x.pt')]) == 2
+    assert train_cli.main(['--out', str(tmp_path / 'nodir' / 'x.pt')]) == 2
     assert 'does not exist' in capsys.readouterr().err
 
 
 def test_cli_unknown_flag_exit_2():
-    r = subprocess.run([sys.executable, '-m', 'stage_planner.train', '--bogus', '--out', 'x.pt'],
+    r = subprocess.run([sys.executable, '-m', 'stage_planner.cli.train', '--bogus', '--out', 'x.pt'],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert 'unrecognized arguments' in r.stderr
@@ -93,16 +94,24 @@ def test_training_smoke_improves_over_untrained(tmp_path):
     t0 = time.time()
     res = train_mod.train(cfg, topo, progress=False, log=lambda s: None)
     assert time.time() - t0 < 60
-    first, best = res['curve'][0]['mean_capture_time'], res['best_eval'].mean
+    first, best = res['curve'][0]['mean_capture_time'], res['best_eval'].mean_capture_time
     assert first >= 19.0                 # untrained greedy: never captures on this map
     assert best < first - 5.0, res['curve']
     # the CLI writes every artefact
     out = str(tmp_path / 'p.pt')
-    rc = train_mod.main(['--passable-prob', '0.5', '--updates', '2', '--final-eval-episodes', '100',
+    rc = train_cli.main(['--passable-prob', '0.5', '--updates', '2', '--final-eval-episodes', '100',
                          '--no-progress', '--out', out])
     assert rc == 0
     for ext in ('.pt', '.json', '.curve.csv', '.curve.png'):
         assert os.path.isfile(out[:-3] + ext)
+    # the card's stage-eval command reproduces the card's number exactly
+    import contextlib, io, json, shlex
+    from stage_planner.cli import eval as eval_cli
+    card = json.load(open(out[:-3] + '.json'))
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert eval_cli.main(shlex.split(card['eval']['command'])[1:] + ['--json']) == 0
+    assert json.loads(buf.getvalue())['mean_capture_time'] == card['eval']['mean_capture_time']
 
 
 def test_training_is_deterministic_for_a_seed():
@@ -110,7 +119,7 @@ def test_training_is_deterministic_for_a_seed():
     simple-case config on), so a committed policy can be reproduced from its card."""
     import torch
     from topo_map.loader import ScenarioOverrides, load_map
-    from stage_planner.train import train
+    from stage_planner.learning.train import train
     yml = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                        'ros2_ws', 'src', 'stage_planner', 'config', 'train_simple_case.yaml')
     cfg = TrainConfig.from_dict({'passable_prob': 0.7, 'seed': 1, 'updates': 4, 'batch_episodes': 16,

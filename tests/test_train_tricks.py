@@ -1,5 +1,5 @@
-"""The trainer's named tricks: exploring starts, passability curriculum, expected-capture
-(Rao-Blackwellised) rollouts and the joint-max critic target -- each against a hand-worked or
+"""The trainer's named tricks: exploring starts, expected-capture
+(Rao-Blackwellised) rollouts, imitation -- each against a hand-worked or
 brute-force value, plus their config refusals."""
 import itertools
 
@@ -8,10 +8,11 @@ import pytest
 import torch
 
 from topo_map.loader import ScenarioOverrides, load_map
-from stage_planner.env import EnvConfig, Scenario, SearchEnv
-from stage_planner.learned_policy import obs_tensors
-from stage_planner.train import Trainer, build_models
-from stage_planner.train_config import ConfigError, TrainConfig
+from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
+from stage_planner.learning.learned_policy import obs_tensors
+from stage_planner.learning.models import build_models
+from stage_planner.learning.train import Trainer
+from stage_planner.learning.train_config import ConfigError, TrainConfig
 
 
 @pytest.fixture(scope='module')
@@ -86,47 +87,9 @@ def test_exploring_prefix_rows(simple):
     assert (Trainer(TrainConfig(), simple).exploring_prefix(100) == 0).all()   # default: off
 
 
-def test_curriculum_ramp(simple):
-    cfg = TrainConfig(passable_prob=0.5, updates=100, curriculum_p_start=0.1, curriculum_fraction=0.5)
-    assert cfg.curriculum_prior(0, 0.5) == pytest.approx(0.1)
-    assert cfg.curriculum_prior(25, 0.5) == pytest.approx(0.3)
-    assert cfg.curriculum_prior(50, 0.5) == pytest.approx(0.5) == cfg.curriculum_prior(99, 0.5)
-    assert TrainConfig().curriculum_prior(0, 0.5) == 0.5
-    tr = Trainer(cfg, simple)
-    vul = tr.static.vulnerable
-    tr.set_curriculum(0)
-    assert np.allclose(tr.static.prior[vul], 0.1) and np.allclose(tr.static.prior[~vul], 1.0)
-    tr.set_curriculum(60)
-    assert np.allclose(tr.static.prior, tr.map_prior)
-
-
-def test_max_q_is_brute_force_max(simple):
-    torch.manual_seed(0)
-    _, critic = build_models(TrainConfig(), SearchEnv(simple, EnvConfig(batch_size=1)).static)
-    env = SearchEnv(simple, EnvConfig(batch_size=3, seed=1))
-    obs = env.reset()
-    ot = obs_tensors(obs)
-    args = (ot['team_feat'], ot['adj'], ot['lr_adj'], ot['positions'], ot['action_nodes'], ot['t'])
-    with torch.no_grad():
-        got = critic.max_q(*args, ot['action_mask'])
-        A = ot['action_mask'].shape[-1]
-        for b in range(3):
-            best = -float('inf')
-            for a in itertools.product(range(A), repeat=2):
-                if all(ot['action_mask'][b, i, a[i]] for i in range(2)):
-                    one = tuple(x[b:b + 1] for x in args)
-                    best = max(best, float(critic.q_value(*one, torch.tensor([a]))))
-            assert float(got[b]) == pytest.approx(best, abs=1e-5)
-        with pytest.raises(ValueError, match='joint actions exceed'):
-            critic.max_q(*args, ot['action_mask'], max_joint=4)
-
-
 @pytest.mark.parametrize('field, value, words', [
     ('explore_frac', 1.5, 'explore_frac'),
     ('explore_max_steps', 0, 'explore_max_steps'),
-    ('curriculum_p_start', 2.0, 'curriculum_p_start'),
-    ('curriculum_fraction', 0.0, 'curriculum_fraction'),
-    ('critic_target', 'bogus', 'critic_target'),
     ('explore_mode', 'bogus', 'explore_mode'),
     ('imitation', 'exact', 'imitation must be'),
     ('imitation_weight', -1.0, 'imitation_weight'),
@@ -138,15 +101,17 @@ def test_trick_fields_validated(field, value, words):
         TrainConfig.from_dict({field: value}).validate()
 
 
-def test_optional_float_field_must_be_number():
-    with pytest.raises(ConfigError, match='curriculum_p_start must be a number or null'):
-        TrainConfig.from_dict({'curriculum_p_start': 'low'})
+def test_optional_fields_must_be_numbers():
+    with pytest.raises(ConfigError, match='passable_prob must be a number or null'):
+        TrainConfig.from_dict({'passable_prob': 'low'})
+    with pytest.raises(ConfigError, match='num_robots must be an integer or null'):
+        TrainConfig.from_dict({'num_robots': 2.5})
 
 
 def test_all_tricks_train_smoke(simple):
     """Two updates with every trick on run end to end (shapes and code paths, not quality)."""
     cfg = TrainConfig(passable_prob=0.5, updates=2, batch_episodes=8, critic_warmup=0, explore_frac=0.5,
-                      curriculum_p_start=0.1, expected_capture=True, critic_target='joint_max',
+                      expected_capture=True,
                       explore_mode='goal', explore_learn_followers=True, imitation='conservative',
                       imitation_steps=1)
     tr = Trainer(cfg, simple)
@@ -184,7 +149,7 @@ def test_imitation_schedule():
 def test_imitation_teacher_acts_on_the_state_the_actor_saw(simple):
     """The recorded teacher action of step 0 is the optimistic planner's on the reset observation
     (not on the next one), and it is always a valid slot."""
-    from stage_planner.baselines import OptimisticPlanner
+    from stage_planner.planners.baselines import OptimisticPlanner
     cfg = TrainConfig(passable_prob=0.5, batch_episodes=16, imitation='optimistic')
     tr = Trainer(cfg, simple)
     ro = tr.rollout()

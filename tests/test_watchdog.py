@@ -1,5 +1,5 @@
 """Navigation watchdog: resend once, then blocked; progress resets the timer."""
-from stage_planner.watchdog import NavWatchdog, WatchdogVerdict as V
+from stage_planner.runtime.watchdog import NavWatchdog, WatchdogVerdict as V
 
 
 def test_no_progress_resend_then_blocked():

@@ -3,7 +3,7 @@
 * Ground truth: a :class:`SimScenario` (true status of vulnerable edges, optional extra blocked
   non-vulnerable edges, target start, seed) -- from YAML (:func:`load_scenario`), unspecified parts
   drawn from the map's priors with the seed by the SAME code as training
-  (:class:`stage_planner.env.SearchEnv`, B = 1).
+  (:class:`stage_planner.core.env.SearchEnv`, B = 1).
 * Robots drive in a straight line from their last node toward their latest goal at ``speed`` m/s
   (simulated time), never across a blocked edge: a goal across a blocked edge leaves the robot at
   the start of the edge (so the planner's watchdog fires). A goal that is neither the robot's node
@@ -14,7 +14,7 @@
   so the probe goes out no later than the odometry that makes the planner declare the arrival.
 * Team steps: when every live robot has reported (RobotState) reaching step t+1, the environment is
   stepped with the joint action those nodes imply: the target moves per its model with the env's
-  RNG and capture is decided exactly as in :mod:`stage_planner.env`, so for the same scenario and
+  RNG and capture is decided exactly as in :mod:`stage_planner.core.env`, so for the same scenario and
   seed the node sequence equals the pure rollout's. Capture -> TargetFound + MissionStatus.
 * Time: the sim clock runs ``time_scale`` x wall time (the node multiplies wall dt); no /clock.
   Every episode-log record carries ``sim_time`` (simulated seconds advanced so far, the sum of the
@@ -31,6 +31,7 @@ import numpy as np
 import yaml
 
 from stage_msgs_py.codec import EdgeStatus as EdgeMsg, MissionStatus, RobotState, TargetFound
+from stage_planner.core.env import EnvConfig, Scenario, SearchEnv   # torch-free: the environment only
 
 
 class ScenarioError(ValueError):
@@ -151,7 +152,6 @@ class SimCore:
     """The simulated world. All ``now`` are wall seconds; ``advance`` takes simulated seconds."""
 
     def __init__(self, topo, scenario: SimScenario, cfg: SimConfig, now: float = 0.0):
-        from stage_planner.env import EnvConfig, Scenario, SearchEnv
         self.topo, self.cfg, self.scenario = topo, cfg, scenario
         seed = cfg.seed if cfg.seed >= 0 else scenario.seed
         self.env = SearchEnv(topo, EnvConfig(batch_size=1, seed=seed))

@@ -22,20 +22,23 @@ import sys
 import time
 from typing import List, Optional
 
+import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor
-from stage_msgs_py.node_runner import NodeMain, run_node
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
 
 from stage_msgs_py import topics
 from stage_msgs_py.codec import MessageError, check_against_map, from_json
+from stage_msgs_py.node_runner import bad_ros_args, fail
 from stage_msgs_py.qos import command_qos, map_qos, sensor_qos, shared_state_qos
 from stage_msgs_py.ros import make_publisher
 from topo_map.loader import MapError, ScenarioOverrides, load_map
 
-from .sim_core import ScenarioError, SimConfig, SimCore, load_scenario, validate_config
+from sim_bridge.bag_writer import BagWriter
+from sim_bridge.sim_core import ScenarioError, SimConfig, SimCore, load_scenario, validate_config
 
 NODE_NAME = 'sim_bridge'
 
@@ -57,6 +60,13 @@ def read_config(node: Node) -> SimConfig:
 
 
 class SimNode(Node):
+    """The simulator, started on construction (a bad parameter, map or scenario raises one of
+    ``START_ERRORS``, one line). :meth:`close` writes the episode log's end and closes the bag.
+    ``node_kwargs`` go to ``rclpy.node.Node`` (e.g. ``cli_args``)."""
+
+    PROG = 'sim-bridge'
+    START_ERRORS = (ScenarioError,)
+
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
         self.cfg = read_config(self)
@@ -66,8 +76,9 @@ class SimNode(Node):
         except MapError as e:
             raise ScenarioError(f'parameter map: {e}') from None
         self.scenario = load_scenario(self.cfg.scenario, self.topo)
+        self._start()
 
-    def start(self) -> None:
+    def _start(self) -> None:
         cfg, topo = self.cfg, self.topo
         self.get_logger().info(cfg.log_line())
         now = time.time()
@@ -78,7 +89,6 @@ class SimNode(Node):
             os.makedirs(cfg.out_dir, exist_ok=True)
             self.log_file = open(os.path.join(cfg.out_dir, 'episode.jsonl'), 'w', encoding='utf-8')   # one episode
             if cfg.record_bag:
-                from .bag_writer import BagWriter
                 path = os.path.join(cfg.out_dir, 'bag')
                 if os.path.exists(path):
                     path = os.path.join(cfg.out_dir, f'bag_{int(now)}')
@@ -193,17 +203,26 @@ class SimNode(Node):
             self.bag.close()
 
 
-def _build(**node_kwargs) -> 'SimNode':
-    node = SimNode(**node_kwargs)
-    node.start()
-    return node
-
-
-NODE_MAIN = NodeMain('sim-bridge', _build, errors=(ScenarioError,), before_destroy=lambda node, _ex: node.close())
-
-
-def main(argv: Optional[List[str]] = None) -> int:
-    return run_node(NODE_MAIN, argv)
+def main(args: Optional[List[str]] = None) -> int:
+    """``sim-bridge`` (``args``: the command line, default ``sys.argv``); returns the exit code."""
+    try:
+        rclpy.init(args=args)
+    except Exception as e:  # noqa: BLE001 -- e.g. a malformed --ros-args or params file
+        return fail(SimNode.PROG, bad_ros_args(e))
+    node = None
+    try:
+        node = SimNode()
+        rclpy.spin(node)
+    except SimNode.START_ERRORS as e:
+        return fail(SimNode.PROG, str(e))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()            # the episode log's end record, the bag's metadata
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == '__main__':

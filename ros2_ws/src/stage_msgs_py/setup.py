@@ -17,9 +17,4 @@ setup(
     maintainer_email='stage@example.org',
     description='STAGE wire contract: topic names, QoS profiles, validated codecs over std_msgs/String.',
     license='Apache-2.0',
-    entry_points={
-        'console_scripts': [
-            'stage-report-edge = stage_msgs_py.report_edge:main',
-        ],
-    },
 )

@@ -23,12 +23,13 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'stage-train = stage_planner.train:main',
-            'stage-eval = stage_planner.evaluate:main',
-            'stage-exact = stage_planner.exact:main',
-            'stage-planner = stage_planner.planner_node:main',
-            'stage-bringup = stage_planner.bringup:main',
-            'stage-lab-demo = stage_planner.lab_demo:main',
+            'stage-train = stage_planner.cli.train:main',
+            'stage-eval = stage_planner.cli.eval:main',
+            'stage-exact = stage_planner.cli.exact:main',
+            'stage-planner = stage_planner.ros.planner_node:main',
+            'stage-bringup = stage_planner.bringup.cli:main',
+            'stage-lab-demo = stage_planner.demo.lab_demo:main',
+            'stage-rollout = stage_planner.cli.rollout:main',
         ],
     },
 )

@@ -7,6 +7,7 @@
   <maintainer email="stage@example.org">STAGE team</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>stage_msgs_py</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

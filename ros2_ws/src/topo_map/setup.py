@@ -27,6 +27,7 @@ setup(
         'console_scripts': [
             'topo-map = topo_map.cli:main',
             'topo-map-server = topo_map.map_server_node:main',
+            'stage-report-edge = topo_map.report_edge:main',
         ],
     },
 )

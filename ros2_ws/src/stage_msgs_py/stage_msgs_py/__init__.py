@@ -3,7 +3,8 @@
 
 Pure modules (no rclpy): :mod:`.codec` (dataclasses, to_json/from_json, check_against_map),
 :mod:`.topics` (names). ROS adapters: :mod:`.qos` (profiles), :mod:`.ros` (encode/decode,
-typed publishers/subscriptions), :mod:`.report_edge` (``stage-report-edge`` CLI).
+typed publishers/subscriptions). Depends on no other STAGE package (the ``stage-report-edge``
+CLI, which validates against a map, is :mod:`topo_map.report_edge`).
 """
 from .codec import (EDGE_SOURCES, EDGE_STATUSES, KINDS, MISSION_STATES, ROBOT_MODES, SCHEMA_VERSION,
                     EdgeStatus, MessageError, MissionStatus, RobotState, TargetFound, check_against_map,

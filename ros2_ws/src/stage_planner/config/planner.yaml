@@ -1,4 +1,4 @@
-# Default parameters of every stage_planner node (stage_planner.planner_config.PlannerConfig
+# Default parameters of every stage_planner node (stage_planner.runtime.planner_config.PlannerConfig
 # documents each). Give the robot and policy per robot: -p robot:=robot1 -p policy:=...
 /**:
   ros__parameters:

@@ -20,7 +20,6 @@ target_tau: 0.1
 beta_start: 0.2
 beta_end: 0.02
 anneal_fraction: 0.9
-entropy_estimator: eq13
 normalize_adv: true
 hidden: 32
 heads: 2

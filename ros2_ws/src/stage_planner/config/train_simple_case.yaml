@@ -19,7 +19,6 @@ target_tau: 0.1
 beta_start: 1.0            # strong early exploration: robot 2's long-route chain (nodes 5, 8, 9) must be tried often
 beta_end: 0.02
 anneal_fraction: 0.9
-entropy_estimator: eq13
 normalize_adv: true
 hidden: 32
 heads: 2

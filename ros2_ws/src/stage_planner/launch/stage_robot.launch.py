@@ -1,10 +1,10 @@
 """One real robot's STAGE planner (Jazzy install; Nav2 or any controller consumes
 ``/<robot>/goal_pose``). Same planner spec as ``stage-bringup`` / stage_sim.launch.py
-(:func:`stage_planner.nodes_spec.node_list` restricted to this robot, no sim, no map server).
+(:func:`stage_planner.bringup.nodes_spec.node_list` restricted to this robot, no sim, no map server).
 
     ros2 launch stage_planner stage_robot.launch.py robot:=robot1 map:=lab_demo policy:=policies/lab_demo/p.pt
 """
-from stage_planner.nodes_spec import BringupConfig, launch_description, node_list
+from stage_planner.bringup.nodes_spec import BringupConfig, launch_description, node_list
 
 ARGUMENTS = {
     'robot': 'robot1',

@@ -1,11 +1,11 @@
 """Simulated STAGE team for a real ROS 2 Jazzy install (launch / launch_ros are imported only in
 :func:`generate_launch_description`; they are not on PyPI). Same nodes as ``stage-bringup``:
-:func:`stage_planner.nodes_spec.node_list`.
+:func:`stage_planner.bringup.nodes_spec.node_list`.
 
     ros2 launch stage_planner stage_sim.launch.py map:=simple_case \\
         policy:=policies/simple_case/p05.pt scenario:=sim_bridge/config/simple_blocked.yaml time_scale:=20
 """
-from stage_planner.nodes_spec import BringupConfig, launch_description, node_list
+from stage_planner.bringup.nodes_spec import BringupConfig, launch_description, node_list
 
 ARGUMENTS = {            # launch argument -> default (strings, as launch passes them)
     'map': 'simple_case',

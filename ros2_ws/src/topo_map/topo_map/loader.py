@@ -38,7 +38,7 @@ from typing import Any, Dict, List, Optional
 import yaml
 
 from .map_model import (FORMAT_NAME, FORMAT_VERSION, MOTION_MATRIX, MOTION_MODELS, Node, Robot,
-                        Scenario, TargetMotion, TopoMap, edge_key)
+                        Scenario, TargetMotion, TopoMap, edge_key, map_to_dict)   # map_to_dict: re-exported
 
 DEFAULT_ARRIVAL_RADIUS = 0.3
 PROB_TOL = 1e-6
@@ -284,38 +284,7 @@ def _check_connected(topo: TopoMap):
 
 
 # --------------------------------------------------------------------------- serialisation
-def map_to_dict(topo: TopoMap) -> Dict[str, Any]:
-    """The YAML document of a map (inverse of :func:`map_from_dict`)."""
-    sc = topo.scenario
-    motion: Dict[str, Any] = {'model': sc.target_motion.model}
-    if sc.target_motion.matrix is not None:
-        motion['matrix'] = [list(r) for r in sc.target_motion.matrix]
-    nodes = []
-    for n in topo.nodes:
-        d = {'id': n.id, 'x': float(n.x), 'y': float(n.y)}
-        if n.name:
-            d['name'] = n.name
-        nodes.append(d)
-    return {
-        'format': FORMAT_NAME,
-        'version': FORMAT_VERSION,
-        'name': topo.name,
-        'frame_id': topo.frame_id,
-        'arrival_radius': float(topo.arrival_radius),
-        'nodes': nodes,
-        'edges': [list(e) for e in topo.edges],
-        # canonical order (the order of `edges`), so equal maps hash equal whatever the file order
-        'vulnerable_edges': [{'edge': list(edge_key(*e)), 'p': float(topo.vulnerable[edge_key(*e)])}
-                             for e in topo.edges if edge_key(*e) in topo.vulnerable],
-        'scenario': {
-            'robots': [{'name': r.name, 'start': r.start} for r in sc.robots],
-            'target_prior': {int(k): float(v) for k, v in sc.target_prior.items()},
-            'target_motion': motion,
-            'horizon': sc.horizon,
-        },
-    }
-
-
+# (the canonical document, map_to_dict, is in map_model: TopoMap.content_hash hashes it)
 class _FlowListDumper(yaml.SafeDumper):
     pass
 

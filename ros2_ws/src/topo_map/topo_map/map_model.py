@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -118,7 +118,6 @@ class TopoMap:
 
     def content_hash(self) -> str:
         """sha256 of the canonical map content (independent of file formatting and source path)."""
-        from .loader import map_to_dict  # local import: loader imports this module
         d = map_to_dict(self)
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
 
@@ -126,3 +125,36 @@ class TopoMap:
 def edge_key(a: int, b: int) -> Tuple[int, int]:
     """Canonical key of an undirected edge: ids sorted."""
     return (a, b) if a <= b else (b, a)
+
+
+def map_to_dict(topo: TopoMap) -> Dict[str, Any]:
+    """The canonical YAML document of a map (inverse of :func:`topo_map.loader.map_from_dict`;
+    :meth:`TopoMap.content_hash` hashes it, :func:`topo_map.loader.dump_map` writes it)."""
+    sc = topo.scenario
+    motion: Dict[str, Any] = {'model': sc.target_motion.model}
+    if sc.target_motion.matrix is not None:
+        motion['matrix'] = [list(r) for r in sc.target_motion.matrix]
+    nodes = []
+    for n in topo.nodes:
+        d = {'id': n.id, 'x': float(n.x), 'y': float(n.y)}
+        if n.name:
+            d['name'] = n.name
+        nodes.append(d)
+    return {
+        'format': FORMAT_NAME,
+        'version': FORMAT_VERSION,
+        'name': topo.name,
+        'frame_id': topo.frame_id,
+        'arrival_radius': float(topo.arrival_radius),
+        'nodes': nodes,
+        'edges': [list(e) for e in topo.edges],
+        # canonical order (the order of `edges`), so equal maps hash equal whatever the file order
+        'vulnerable_edges': [{'edge': list(edge_key(*e)), 'p': float(topo.vulnerable[edge_key(*e)])}
+                             for e in topo.edges if edge_key(*e) in topo.vulnerable],
+        'scenario': {
+            'robots': [{'name': r.name, 'start': r.start} for r in sc.robots],
+            'target_prior': {int(k): float(v) for k, v in sc.target_prior.items()},
+            'target_motion': motion,
+            'horizon': sc.horizon,
+        },
+    }

@@ -21,15 +21,17 @@ import sys
 from dataclasses import dataclass
 from typing import List, Optional
 
+import rclpy
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import Point
-from stage_msgs_py.node_runner import NodeMain, run_node
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 
 from stage_msgs_py import topics
+from stage_msgs_py.node_runner import bad_ros_args, fail
 from stage_msgs_py.qos import map_qos, markers_qos
 from stage_msgs_py.ros import make_subscription
 from topo_map.loader import MapError, ScenarioOverrides, dump_map, load_map
@@ -129,7 +131,12 @@ def to_marker(d: dict, frame_id: str, stamp) -> Marker:
 
 
 class MapServer(Node):
-    """Reads its :class:`MapServerConfig` parameters on construction; :meth:`serve` starts serving a map."""
+    """Reads its :class:`MapServerConfig` parameters, loads the map and starts serving it on
+    construction (a bad parameter or map raises one of ``START_ERRORS``, one line, before any log
+    line). ``node_kwargs`` go to ``rclpy.node.Node`` (e.g. ``cli_args``)."""
+
+    PROG = 'topo-map-server'
+    START_ERRORS = (ConfigError, MapError)
 
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
@@ -137,6 +144,13 @@ class MapServer(Node):
         self.topo = None
         self.view: Optional[MapView] = None
         self.published = 0
+        topo = self.load()                  # MapError: a bad map prints exactly one line
+        log = self.get_logger()
+        log.info(f'config: {self.cfg}')
+        self.serve(topo)
+        log.info(f'serving map {topo.name!r} ({topo.num_nodes} nodes, {len(topo.edges)} edges, '
+                 f'{len(topo.vulnerable)} vulnerable) from {topo.source} on {topics.MAP}; '
+                 f'markers on {topics.MARKERS} at {self.cfg.publish_rate_hz} Hz, frame {topo.frame_id!r}')
 
     def load(self):
         """The configured map with the scenario overrides and frame override applied (MapError)."""
@@ -181,28 +195,32 @@ class MapServer(Node):
         self.published += 1
 
 
-def _build(**node_kwargs) -> 'MapServer':
-    node = MapServer(**node_kwargs)
-    topo = node.load()                  # before any log line: a bad map prints exactly one line
-    node.get_logger().info(f'config: {node.cfg}')
-    node.serve(topo)
-    node.get_logger().info(f'serving map {topo.name!r} ({topo.num_nodes} nodes, {len(topo.edges)} edges, '
-                           f'{len(topo.vulnerable)} vulnerable) from {topo.source} on {topics.MAP}; '
-                           f'markers on {topics.MARKERS} at {node.cfg.publish_rate_hz} Hz, frame {topo.frame_id!r}')
-    return node
-
-
-def _default_args() -> List[str]:
-    # the shipped YAML first: any --params-file / -p given by the user comes later and wins
+def default_ros_args() -> List[str]:
+    """The shipped YAML as the first params file: any --params-file / -p given later wins."""
     defaults = default_params_file()
     return ['--ros-args', '--params-file', defaults] if defaults else []
 
 
-NODE_MAIN = NodeMain('topo-map-server', _build, errors=(ConfigError, MapError), extra_args=_default_args)
-
-
-def main(argv: Optional[List[str]] = None) -> int:
-    return run_node(NODE_MAIN, argv)
+def main(args: Optional[List[str]] = None) -> int:
+    """``topo-map-server`` (``args``: the command line, default ``sys.argv``); returns the exit code."""
+    argv = list(sys.argv if args is None else args)
+    try:
+        rclpy.init(args=argv[:1] + default_ros_args() + argv[1:])
+    except Exception as e:  # noqa: BLE001 -- e.g. a malformed --ros-args or params file
+        return fail(MapServer.PROG, bad_ros_args(e))
+    node = None
+    try:
+        node = MapServer()
+        rclpy.spin(node)
+    except MapServer.START_ERRORS as e:
+        return fail(MapServer.PROG, str(e))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
 
 
 if __name__ == '__main__':

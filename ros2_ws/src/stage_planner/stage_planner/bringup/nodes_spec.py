@@ -1,0 +1,136 @@
+"""THE node list of a STAGE deployment: one function used by ``stage-bringup`` (subprocesses) and by
+``launch/stage_sim.launch.py`` / ``launch/stage_robot.launch.py`` (launch_ros), so both start the
+same nodes with the same parameters. Pure: imports neither rclpy nor launch.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Any, Dict, List, Tuple
+
+PLANNER_NAV_TIMEOUT_S = 20.0     # at time_scale 1; divided by time_scale (>= MIN_TIMEOUT_S)
+PLANNER_TEAMMATE_TIMEOUT_S = 30.0
+MIN_TIMEOUT_S = 3.0              # a loaded 2-core machine can stall a process for a second or two
+MIN_TEAMMATE_TIMEOUT_S = 10.0   # a restarted planner needs a few seconds to come back
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node: how launch_ros starts it (package, executable) and how bringup does (module)."""
+
+    name: str                         # ROS node name
+    package: str
+    executable: str                   # console script installed in lib/<package>
+    module: str                       # ``python -m <module>``
+    namespace: str                    # '' or '/<robot>'
+    parameters: Tuple[Tuple[str, Any], ...]   # (name, value), sorted by name
+
+    @property
+    def params(self) -> Dict[str, Any]:
+        return dict(self.parameters)
+
+    @property
+    def label(self) -> str:
+        return f'{self.namespace.strip("/")}/{self.name}' if self.namespace else self.name
+
+
+@dataclass(frozen=True)
+class BringupConfig:
+    """A simulated (or real) STAGE team. Times in seconds; see ``stage-bringup --help``."""
+
+    map: str = 'simple_case'          # shipped map name or path
+    policy: str = 'baseline:optimistic'   # checkpoint path or baseline:<name>, for every planner
+    scenario: str = ''                # sim scenario YAML ('' = drawn from the priors)
+    seed: int = -1                    # sim episode seed (-1 = the scenario's)
+    time_scale: float = 1.0           # sim clock / wall clock; planner timeouts are divided by it
+    speed: float = 1.0                # simulated robot speed, m/s
+    num_robots: int = 0               # team size override (0 = as in the map)
+    timing: str = 'lockstep'          # planner timing
+    out_dir: str = ''                 # episode log, bag, planner state files ('' = none)
+    robots: Tuple[str, ...] = ()      # planners to start ('' = every robot of the map's scenario)
+    with_sim: bool = True             # start sim_bridge
+    with_map_server: bool = True      # start topo_map's map server
+    planner_params: Tuple[Tuple[str, Any], ...] = ()   # extra planner parameters (override the derived ones)
+    sim_params: Tuple[Tuple[str, Any], ...] = ()       # extra sim parameters
+
+
+def team_names(cfg: BringupConfig) -> List[str]:
+    """Robot names of the scenario (after the team-size override). Raises MapError."""
+    from topo_map.loader import ScenarioOverrides, load_map
+    ov = ScenarioOverrides(num_robots=cfg.num_robots or None)
+    return load_map(cfg.map, ov if ov.any() else None).robot_names
+
+
+def scaled_timeout(base: float, time_scale: float, minimum: float = MIN_TIMEOUT_S) -> float:
+    """A wall-clock timeout for a sim running ``time_scale`` x faster, never below ``minimum``."""
+    return round(max(minimum, base / max(time_scale, 1e-9)), 3)
+
+
+def node_list(cfg: BringupConfig) -> List[NodeSpec]:
+    """Map server, one planner per robot (namespace /<robot>), sim bridge -- in start order."""
+    robots = list(cfg.robots) or team_names(cfg)
+    out: List[NodeSpec] = []
+    if cfg.with_map_server:
+        out.append(NodeSpec('map_server', 'topo_map', 'topo-map-server', 'topo_map.map_server_node', '',
+                            _sorted({'map': cfg.map, 'num_robots': cfg.num_robots})))
+    for r in robots:
+        p = {'robot': r, 'map': cfg.map, 'policy': cfg.policy, 'num_robots': cfg.num_robots,
+             'timing': cfg.timing,
+             'nav_timeout_s': scaled_timeout(PLANNER_NAV_TIMEOUT_S, cfg.time_scale),
+             'teammate_timeout_s': scaled_timeout(PLANNER_TEAMMATE_TIMEOUT_S, cfg.time_scale, MIN_TEAMMATE_TIMEOUT_S)}
+        if cfg.out_dir:
+            p['state_file'] = os.path.join(cfg.out_dir, 'state', f'{r}.json')
+        p.update(dict(cfg.planner_params))
+        out.append(NodeSpec('stage_planner', 'stage_planner', 'stage-planner', 'stage_planner.ros.planner_node',
+                            f'/{r}', _sorted(p)))
+    if cfg.with_sim:
+        p = {'map': cfg.map, 'scenario': cfg.scenario, 'seed': cfg.seed, 'time_scale': float(cfg.time_scale),
+             'speed': float(cfg.speed), 'num_robots': cfg.num_robots, 'out_dir': cfg.out_dir,
+             'robot_timeout_s': scaled_timeout(PLANNER_TEAMMATE_TIMEOUT_S, cfg.time_scale, MIN_TEAMMATE_TIMEOUT_S)}
+        p.update(dict(cfg.sim_params))
+        out.append(NodeSpec('sim_bridge', 'sim_bridge', 'sim-bridge', 'sim_bridge.sim_node', '', _sorted(p)))
+    return out
+
+
+def _sorted(d: Dict[str, Any]) -> Tuple[Tuple[str, Any], ...]:
+    return tuple(sorted(d.items()))
+
+
+def params_yaml(spec: NodeSpec) -> str:
+    """A ``--params-file`` document for one node (``/**`` so namespace and name do not matter)."""
+    import yaml
+    return yaml.safe_dump({'/**': {'ros__parameters': spec.params}}, sort_keys=True)
+
+
+def ros_args(spec: NodeSpec, params_file: str) -> List[str]:
+    """``--ros-args -r __node:=name [-r __ns:=/robot] [--params-file FILE]``: a node's process arguments,
+    or its ``cli_args`` when it shares a process with others (composed bringup)."""
+    args = ['--ros-args', '-r', f'__node:={spec.name}']
+    if spec.namespace:
+        args += ['-r', f'__ns:={spec.namespace}']
+    return args + (['--params-file', params_file] if params_file else [])
+
+
+def command(spec: NodeSpec, params_file: str, python: str) -> List[str]:
+    """``python -m module --ros-args -r __node:=name [-r __ns:=/robot] --params-file FILE``."""
+    return [python, '-m', spec.module] + ros_args(spec, params_file)
+
+
+def launch_description(arguments: Dict[str, str], specs_for):
+    """The ``LaunchDescription`` of a launch file: one DeclareLaunchArgument per entry of
+    ``arguments`` (name -> default string) and the nodes ``specs_for(argument strings)`` returns.
+
+    ``launch`` / ``launch_ros`` are imported here, only when a launch file is really launched:
+    they are not on PyPI, and the tests check the node lists without them."""
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+    from launch.substitutions import LaunchConfiguration
+    from launch_ros.actions import Node
+
+    def setup(context):
+        args = {k: LaunchConfiguration(k).perform(context) for k in arguments}
+        return [Node(package=s.package, executable=s.executable, name=s.name, namespace=s.namespace or None,
+                     parameters=[s.params], output='screen') for s in specs_for(args)]
+
+    return LaunchDescription([DeclareLaunchArgument(k, default_value=v) for k, v in arguments.items()]
+                             + [OpaqueFunction(function=setup)])

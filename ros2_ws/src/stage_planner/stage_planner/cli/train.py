@@ -1,0 +1,139 @@
+"""``stage-train``: train a STAGE actor on a map and write ``FILE.pt`` + model card + learning curve.
+
+    stage-train --map MAP [--passable-prob P] [--num-robots N] [--horizon T] [--config FILE.yaml]
+                [--seed S] [--updates K] [--max-minutes M] --out FILE.pt
+
+Without ``--config`` the :class:`~stage_planner.learning.train_config.TrainConfig` defaults (the
+recommended recipe) are used. The model card's ``eval.command`` is the ``stage-eval`` command that
+reproduces its ``eval.mean_capture_time`` exactly.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+from typing import List, Optional
+
+from topo_map.loader import MapError, ScenarioOverrides, add_override_args, load_map
+
+from stage_planner.core.evaluate import DEFAULT_BATCH, eval_record, evaluate
+from stage_planner.learning.checkpoint import save_policy
+from stage_planner.learning.train import train
+from stage_planner.learning.train_config import ConfigError, TrainConfig
+from stage_planner.planners.exact import ExactError, ExactPlanner
+
+EXACT_MAX_NODES = 40   # the exact DP is tried on small maps only (minutes on OFFICE/MUSEUM)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line on stderr, exit 2 (no usage dump)
+        sys.stderr.write(f'{self.prog}: error: {message}\n')
+        sys.exit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog='stage-train', description='Train a STAGE actor (and critic) on a map.')
+    ap.add_argument('--map', help='shipped map name or YAML path (default: the config\'s, simple_case)')
+    ap.add_argument('--config', default=None, metavar='FILE.yaml', help='TrainConfig fields (default: the recipe)')
+    ap.add_argument('--seed', type=int, default=None, help='seeds torch, the env and the evaluations')
+    ap.add_argument('--ablation', default=None, help='none | no_bi_scale | no_long_range | no_counterfactual | '
+                                                     'no_entropy | structure_blind')
+    ap.add_argument('--updates', type=int, default=None, help='update rounds (one rollout batch each)')
+    ap.add_argument('--max-minutes', type=float, default=None, help='wall-time budget; the best checkpoint is kept')
+    ap.add_argument('--final-eval-episodes', type=int, default=None, help='episodes of the model card evaluation')
+    ap.add_argument('--no-progress', action='store_true', help='no progress bar (log lines instead)')
+    ap.add_argument('--out', required=True, metavar='FILE.pt', help='checkpoint to write (+ .json, .curve.*)')
+    add_override_args(ap)
+    return ap
+
+
+def config_from_args(args) -> TrainConfig:
+    cfg = TrainConfig.from_yaml(args.config) if args.config else TrainConfig()
+    if args.ablation is not None:
+        cfg = TrainConfig.from_dict({'ablation': args.ablation}, cfg)
+    cfg = cfg.apply_ablation() if cfg.ablation != 'none' else cfg
+    over = {'map': args.map, 'passable_prob': args.passable_prob, 'num_robots': args.num_robots,
+            'horizon': args.horizon, 'seed': args.seed, 'updates': args.updates,
+            'max_minutes': args.max_minutes, 'final_eval_episodes': args.final_eval_episodes}
+    return TrainConfig.from_dict({k: v for k, v in over.items() if v is not None}, cfg).validate()
+
+
+def exact_optimum(topo) -> Optional[float]:
+    """Exact optimal mean capture time, or None where the exact planner refuses the map."""
+    if topo.num_nodes > EXACT_MAX_NODES:
+        return None
+    try:
+        return float(ExactPlanner(topo).optimal_mean_capture_time())
+    except ExactError:
+        return None
+
+
+def final_eval(cfg: TrainConfig, topo, policy, out: str) -> dict:
+    """The model card's evaluation, with the ``stage-eval`` command that reproduces it."""
+    seed, batch = cfg.final_eval_seed(), min(DEFAULT_BATCH, cfg.final_eval_episodes)
+    r = evaluate(topo, policy, episodes=cfg.final_eval_episodes, seed=seed, batch=batch)
+    return eval_record(r, cfg.map_argv(), ['--policy', out], seed, batch)
+
+
+def write_curve(curve: List[dict], base: str, title: str, optimum: Optional[float] = None) -> None:
+    """``base.curve.csv`` and ``base.curve.png``: greedy mean capture time against training episodes."""
+    with open(base + '.curve.csv', 'w', newline='') as f:
+        w = csv.DictWriter(f, fieldnames=['update', 'episodes', 'mean_capture_time', 'ci95', 'wall_s'])
+        w.writeheader()
+        for row in curve:
+            w.writerow({k: (f'{v:.4f}' if isinstance(v, float) else v) for k, v in row.items()})
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot([r['episodes'] for r in curve], [r['mean_capture_time'] for r in curve], marker='.',
+            label='greedy policy')
+    if optimum is not None:
+        ax.axhline(optimum, color='k', ls='--', lw=1, label=f'exact optimum {optimum:.3f}')
+    ax.set_xlabel('training episodes')
+    ax.set_ylabel('mean capture time')
+    ax.set_title(title, fontsize=9)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(base + '.curve.png', dpi=100)
+    plt.close(fig)
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = config_from_args(args)
+        if not args.out.endswith('.pt'):
+            raise ConfigError(f'--out must end in .pt, got {args.out!r}')
+        out_dir = os.path.dirname(os.path.abspath(args.out))
+        if not os.path.isdir(out_dir):
+            raise ConfigError(f'--out: directory {out_dir} does not exist')
+        topo = load_map(cfg.map, ScenarioOverrides(cfg.passable_prob, cfg.num_robots, cfg.horizon))
+    except (ConfigError, MapError, ValueError) as e:
+        print(f'stage-train: {e}', file=sys.stderr)
+        return 2
+    print('stage-train config: ' + ', '.join(f'{k}={v}' for k, v in cfg.to_dict().items()), file=sys.stderr)
+    print(f'stage-train derived: total_episodes={cfg.total_episodes()}, beta {cfg.beta(0):.4g} -> '
+          f'{cfg.beta(cfg.updates):.4g}', file=sys.stderr)
+    res = train(cfg, topo, progress=not args.no_progress, log=lambda s: print(s, file=sys.stderr))
+    tr = res['trainer']
+    fe = final_eval(cfg, topo, tr.policy(), args.out)
+    opt = exact_optimum(topo)
+    fe['exact_optimum'] = opt
+    save_policy(args.out, tr.actor, topo, cfg, structure_blind=cfg.structure_blind,
+                wall_time_s=res['wall_time'], eval_result=fe, curve=res['curve'],
+                extra={'updates_run': res['updates_run'], 'episodes_trained': tr.episodes_done,
+                       'best_periodic_eval': res['best_eval'].to_dict()})
+    title = f'{topo.name} p={cfg.passable_prob} ablation={cfg.ablation} seed={cfg.seed}'
+    write_curve(res['curve'], args.out[:-3], title, opt)
+    print(f'stage-train: wrote {args.out} (+ .json, .curve.csv, .curve.png); greedy mean capture time '
+          f'{fe["mean_capture_time"]:.3f} +- {fe["ci95"]:.3f} over {fe["episodes"]} episodes'
+          + (f', exact optimum {opt:.3f}' if opt is not None else '') + f', wall {res["wall_time"]:.0f} s',
+          file=sys.stderr)
+    print(f'stage-train: reproduce with: {fe["command"]}', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

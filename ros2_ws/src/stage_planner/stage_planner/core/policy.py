@@ -1,0 +1,54 @@
+"""The decision-maker protocol shared by the learned actor, the baselines and the exact planner.
+
+A policy maps an :class:`stage_planner.core.observation.Obs` batch to one action slot per robot:
+``act(obs, rng, greedy) -> [B, N] int64``, always valid under ``obs.action_mask`` (slot 0 = stay is
+always valid). The planner node calls it with B = 1 and uses its own robot's row.
+"""
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from stage_planner.core.observation import Obs
+
+
+@runtime_checkable
+class Policy(Protocol):
+    name: str
+
+    def act(self, obs: Obs, rng: np.random.Generator, greedy: bool = True) -> np.ndarray:
+        """``[B, N]`` int64 action slots, valid under ``obs.action_mask``."""
+        ...
+
+
+def masked_argmax(logits: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``[..., A] -> [...]`` argmax over valid slots (ties -> lowest slot). Needs one valid slot per row."""
+    x = np.where(mask, np.asarray(logits, dtype=np.float64), -np.inf)
+    return np.argmax(x, axis=-1).astype(np.int64)
+
+
+def sample_masked(logits: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``[..., A] -> [...]`` sample from softmax(logits) restricted to valid slots."""
+    x = np.where(mask, np.asarray(logits, dtype=np.float64), -np.inf)
+    x = x - x.max(axis=-1, keepdims=True)
+    p = np.exp(x)
+    p /= p.sum(axis=-1, keepdims=True)
+    c = np.cumsum(p, axis=-1)
+    u = rng.random(c.shape[:-1] + (1,)) * c[..., -1:]
+    k = (c <= u).sum(axis=-1)
+    # guard against float round-off landing on a masked trailing slot
+    k = np.minimum(k, c.shape[-1] - 1)
+    bad = ~np.take_along_axis(mask, k[..., None], axis=-1)[..., 0]
+    if bad.any():
+        k = np.where(bad, masked_argmax(x, mask), k)
+    return k.astype(np.int64)
+
+
+class RandomPolicy:
+    """Uniform over valid slots (stay included)."""
+
+    name = 'random'
+
+    def act(self, obs: Obs, rng: np.random.Generator, greedy: bool = True) -> np.ndarray:
+        return sample_masked(np.zeros(obs.action_mask.shape), obs.action_mask, rng)

@@ -1,0 +1,367 @@
+"""``stage-train``: STAGE's entropy-regularised counterfactual policy gradient (Algorithm 1, Eqs. 8-13).
+
+One *update* = roll out ``B`` episodes synchronously with the current stochastic actors
+(:class:`stage_planner.core.env.SearchEnv`), then
+
+* critic (Eq. 9): ``critic_steps`` full-batch steps on ``(Q_tot(s_t, a_t) - y_t)^2`` with the
+  one-step TD target ``y_t = r~_t + gamma * Q_tgt(s_{t+1}, a_{t+1})`` (SARSA: the next joint action
+  actually taken, an unbiased sample of Eq. 9's sum over a_{t+1}; 0 after the episode ends; the
+  horizon is part of the state through psi(t), so time-outs are true terminals).
+  ``td_lambda > 0`` replaces it by the TD(lambda) return over the same target critic.
+  ``Q_tgt`` is a Polyak-averaged copy of the critic (rate ``target_tau``).
+* reward ``r~_t = reward_scale * (r_t + lambda_info * r_info_t)`` with ``r_t = -1`` per move and
+  ``r_info_t`` = sum over the vulnerable edges revealed by that step of the binary entropy (bits)
+  of their prior passability: the information the team gained about the topology (1 bit for a
+  p = 0.5 edge, 0 for an edge whose status was certain).
+* actor (Eqs. 10-13): per robot i, ``A_i = Q(s, a) - sum_u pi_i(u) Q(s, (u, a^-i))`` from
+  :meth:`stage_planner.learning.critic.Critic.counterfactual_q`; advantages standardised over the batch;
+  loss ``-mean[(A_i - beta log pi_i(a_i)).detach() * log pi_i(a_i)]`` (Eq. 13, sampled form).
+  ``counterfactual=False`` (ablation): ``A_i = Q_tot(s, a)`` — no baseline, only divided by its
+  batch std (no centring, which would be a baseline again). ``entropy_reg=False``: beta = 0.
+* every ``eval_every`` updates the greedy policy is evaluated on a fixed set of episodes (same seed
+  each time, so evaluations are comparable) and the best actor is kept; the output is the best.
+
+Output: FILE.pt (actor state_dict + metadata, :mod:`stage_planner.learning.checkpoint`), FILE.json (model
+card), FILE.curve.csv and FILE.curve.png (greedy mean capture time vs updates/episodes).
+"""
+from __future__ import annotations
+
+import copy
+import math
+import sys
+import time
+from typing import Dict, List, Optional
+
+import numpy as np
+import torch
+from torch import nn
+
+from stage_planner.core.env import EnvConfig, SearchEnv
+from stage_planner.core.evaluate import evaluate
+from stage_planner.core.observation import MapStatic
+from stage_planner.learning.actor import masked_entropy
+from stage_planner.learning.critic import counterfactual_baseline
+from stage_planner.learning.learned_policy import LearnedPolicy, actor_args, blind_observation, obs_tensors
+from stage_planner.learning.models import build_models
+from stage_planner.learning.train_config import TrainConfig
+from stage_planner.planners.baselines import BASELINES
+
+
+def _param_groups(module: nn.Module, lr_head: float, lr_enc: float):
+    enc = [p for n, p in module.named_parameters() if n.startswith('encoder.')]
+    rest = [p for n, p in module.named_parameters() if not n.startswith('encoder.')]
+    return [{'params': rest, 'lr': lr_head}, {'params': enc, 'lr': lr_enc}]
+
+
+def binary_entropy_bits(p: np.ndarray) -> np.ndarray:
+    """``[E]`` entropy in bits of each edge's passability prior ``p [E]`` (the info reward per reveal)."""
+    p = np.clip(np.asarray(p, dtype=np.float64), 1e-12, 1 - 1e-12)
+    return -(p * np.log2(p) + (1 - p) * np.log2(1 - p))
+
+
+# --------------------------------------------------------------------------- actor loss
+def actor_loss(logp: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor, beta: float,
+               weight: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """Negative entropy-regularised policy-gradient surrogate (minimise it).
+
+    ``logp [S, N, A]`` masked log-probs, ``actions [S, N]``, ``adv [S, N]`` (no grad), optional
+    ``weight [S, 1]`` or ``[S, N]`` per-row (per-robot) weight (the probability the row is reached,
+    ``expected_capture``; 0 for an explorer's own prefix action).
+    ``-mean[(A - beta log pi(a)).detach() * log pi(a)]``: Eq. 13 with the sampled action, whose
+    expected gradient is that of ``-mean[A log pi(a) + beta H(pi)]``.
+    """
+    logp_a = logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    per = (adv - beta * logp_a).detach() * logp_a
+    return -(per if weight is None else per * weight).mean()
+
+
+# --------------------------------------------------------------------------- trainer
+class Trainer:
+    """Holds models, optimisers and the env; :meth:`update` runs one rollout + learning step."""
+
+    def __init__(self, cfg: TrainConfig, topo):
+        self.cfg, self.topo = cfg, topo
+        torch.manual_seed(cfg.seed)
+        self.env = SearchEnv(topo, EnvConfig(batch_size=cfg.batch_episodes, seed=cfg.seed,
+                                             expected_capture=cfg.expected_capture))
+        self.static = self.env.static
+        self.actor, self.critic = build_models(cfg, self.static)
+        self.target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.opt_a = torch.optim.Adam(_param_groups(self.actor, cfg.lr_actor, cfg.lr_encoder))
+        self.opt_c = torch.optim.Adam(_param_groups(self.critic, cfg.lr_critic, cfg.lr_encoder))
+        self.gen = torch.Generator().manual_seed(cfg.seed + 1)
+        self.np_rng = np.random.default_rng(cfg.seed + 2)
+        self.info_bits = binary_entropy_bits(self.static.prior)          # [E]
+        self.episodes_done = 0
+        self.teacher = None
+        if cfg.imitation is not None:
+            self.teacher = BASELINES[cfg.imitation]()
+
+    # ---- rollout --------------------------------------------------------
+    def _view(self, obs):
+        return blind_observation(self.static, obs) if self.cfg.structure_blind else obs
+
+    def exploring_prefix(self, B: int) -> np.ndarray:
+        """``[B]`` int: length of each episode's exploring prefix (exploring starts).
+
+        A fraction ``explore_frac`` of the episodes first take ``1..explore_max_steps`` (uniform)
+        exploring actions (:meth:`_explore_probs`); their learning starts from the state reached (the
+        belief and knowledge stay exact, so it is a true state of the problem). Why: the
+        on-policy gradient only improves states the policy visits; a detour it has stopped taking
+        (robot 2's long route on simple_case) is never re-evaluated once entropy has annealed.
+        A broad restart distribution is the classical remedy (Monte Carlo exploring starts;
+        Kakade & Langford's restart distribution for conservative policy iteration).
+        """
+        cfg = self.cfg
+        k = self.np_rng.integers(1, cfg.explore_max_steps + 1, size=B)
+        return np.where(self.np_rng.random(B) < cfg.explore_frac, k, 0)
+
+    def _explore_probs(self, obs, goals: np.ndarray, actor_probs: torch.Tensor) -> torch.Tensor:
+        """``[B, N, A]`` action distribution of the exploring prefix.
+
+        'uniform': uniform over the valid actions. 'goal': a robot with a goal (``goals >= 0``) takes
+        a next hop on a shortest path of G_t towards it (uniform among ties; stays once there;
+        uniform if unreachable), the others keep the actor's distribution -- so one robot makes a
+        consistent multi-step detour while its teammates act as usual."""
+        mask = torch.from_numpy(obs.action_mask).float()
+        uni = mask / mask.sum(-1, keepdim=True)
+        if self.cfg.explore_mode == 'uniform':
+            return uni
+        B, N, A = mask.shape
+        g = np.maximum(goals, 0)
+        d = obs.dist[np.arange(B)[:, None, None], obs.action_nodes, g[:, :, None]]   # [B, N, A] hops to goal
+        d = np.where(obs.action_mask, d, np.inf)
+        best = d.min(-1, keepdims=True)
+        near = torch.from_numpy((d == best) & np.isfinite(best)).float()
+        to_goal = torch.where(near.sum(-1, keepdim=True) > 0, near / near.sum(-1, keepdim=True).clamp_min(1), uni)
+        return torch.where(torch.from_numpy(goals >= 0)[..., None], to_goal, actor_probs)
+
+    @torch.no_grad()
+    def rollout(self) -> Dict[str, torch.Tensor]:
+        """Returns a dict of ``[S, B, ...]`` tensors (S = steps until all B episodes ended);
+        ``learn [S, B]`` marks the live steps taken by the actor (not by an exploring prefix),
+        ``learn_robot [S, B, N]`` the robots whose actions there are learned from;
+        ``critic_row [S, B]`` adds each prefix's last step (critic-only data)."""
+        env = self.env
+        obs = env.reset()
+        prefix = self.exploring_prefix(env.B)
+        s = self.static
+        # 'goal' exploration: each robot heads for its own random node, or (-1) follows the actor
+        goals = np.where(self.np_rng.random((env.B, s.N)) < 0.5, self.np_rng.integers(0, s.n, (env.B, s.N)), -1)
+        follower = torch.from_numpy(goals < 0) if self.cfg.explore_mode == 'goal' \
+            else torch.zeros(env.B, s.N, dtype=torch.bool)          # [B, N] acts from the actor in a prefix
+        steps: List[Dict[str, torch.Tensor]] = []
+        while not env.done.all():
+            live = torch.from_numpy(~env.done)
+            ot = obs_tensors(self._view(obs), self.cfg.team_distance)
+            logits = self.actor(*actor_args(ot))
+            probs = torch.softmax(logits, -1)
+            B, N, A = probs.shape
+            explore = torch.from_numpy(prefix > len(steps))            # [B] still in the random prefix
+            if explore.any():
+                probs = torch.where(explore[:, None, None], self._explore_probs(obs, goals, probs), probs)
+            a = torch.multinomial(probs.view(B * N, A), 1, generator=self.gen).view(B, N)
+            if self.teacher is not None:   # on the true observation: a teacher is not structure-blind
+                ot['teacher'] = torch.from_numpy(self.teacher.act(obs))
+            obs, rew, _, info = env.step(a.numpy())
+            r_info = np.zeros(B)
+            for b, e, _ok in info['reveals']:
+                r_info[b] += self.info_bits[e]
+            ot['actions'] = a
+            ot['live'] = live
+            ot['learn'] = live & ~explore
+            # the prefix's last step: its action is random but every later one is the actor's, so
+            # its return is a sample of Q^pi(s, a) for an action the actor may never take
+            ot['critic_row'] = live & torch.from_numpy(prefix <= len(steps) + 1)
+            # learn_robot [B, N]: whose action the actor learns from; with explore_learn_followers
+            # the teammates of a 'goal' explorer learn during the prefix too (and the critic sees it all)
+            if self.cfg.explore_learn_followers:
+                ot['learn_robot'] = live[:, None] & (~explore[:, None] | follower)
+                ot['critic_row'] = live
+            else:
+                ot['learn_robot'] = ot['learn'][:, None].expand(B, N)
+            ot['reward'] = torch.from_numpy(rew.astype(np.float32))
+            ot['r_info'] = torch.from_numpy(r_info.astype(np.float32))
+            ot['survival'] = torch.from_numpy(info['survival'].astype(np.float32)) if 'survival' in info \
+                else torch.ones(B)
+            steps.append(ot)
+        self.episodes_done += env.B
+        out = {k: torch.stack([s[k] for s in steps]) for k in steps[0]}
+        # alive [S, B]: P(the step is reached uncaught) -- 1 on live steps unless expected_capture
+        surv = out['survival']
+        out['alive'] = torch.cumprod(torch.cat([torch.ones(1, env.B), surv[:-1]]), 0) * out['live']
+        if self.cfg.expected_capture:   # E[capture time] of each episode (its edges, its moves)
+            out['capture_time'] = out['alive'].sum(0)
+        else:
+            out['capture_time'] = torch.from_numpy(env.capture_time.astype(np.float32))
+        return out
+
+    # ---- learning -------------------------------------------------------
+    @staticmethod
+    def _flat(ro: Dict[str, torch.Tensor], idx: torch.Tensor):
+        """Rows ``idx`` of the flattened ``[S*B]`` grid (the live transitions only)."""
+        keys = ('team_feat', 'adj', 'lr_adj', 'positions', 'action_nodes', 't', 'self_feat',
+                'action_mask', 'actions', 'alive', 'act_dist', 'belief', 'act_feat', 'teacher', 'learn_robot')
+        return {k: ro[k].flatten(0, 1)[idx] for k in keys if k in ro}
+
+    @staticmethod
+    def _coord(f):
+        return (f['act_dist'], f['belief']) if 'act_dist' in f else None
+
+    def _critic_q(self, critic, f):
+        return critic.q_value(f['team_feat'], f['adj'], f['lr_adj'], f['positions'], f['action_nodes'],
+                              f['t'], f['actions'], coord=self._coord(f))
+
+    def td_targets(self, ro, f, idx) -> torch.Tensor:
+        """TD targets of the critic rows ``idx`` (Eq. 9, or TD(lambda) with ``td_lambda > 0``).
+        A critic row is never followed by a prefix row, so the bootstrap rows are in ``idx``."""
+        cfg = self.cfg
+        S, B = ro['live'].shape
+        live = ro['live'].float()
+        r = cfg.reward_scale * (ro['reward'] + cfg.lambda_info * ro['r_info']) * live
+        with torch.no_grad():
+            q = torch.zeros(S * B)
+            q[idx] = self._critic_q(self.target, f)
+            q = q.view(S, B)
+        cont = torch.zeros(S, B)
+        cont[:-1] = live[1:]                          # next state exists and is not terminal
+        cont = cont * ro['survival']                  # and the target was not caught (expected_capture)
+        boot = torch.zeros(S, B)
+        boot[:-1] = q[1:]
+        if cfg.td_lambda <= 0:
+            y = r + cfg.gamma * cont * boot
+        else:
+            y = torch.zeros(S, B)
+            g = torch.zeros(B)
+            for t in range(S - 1, -1, -1):
+                g = r[t] + cfg.gamma * cont[t] * ((1 - cfg.td_lambda) * boot[t] + cfg.td_lambda * g)
+                y[t] = g
+        return y.flatten()[idx]
+
+    def update(self, k: int) -> Dict[str, float]:
+        cfg = self.cfg
+        ro = self.rollout()
+        idx = ro['critic_row'].flatten().nonzero().squeeze(-1)
+        f = self._flat(ro, idx)
+        # ---- critic (target computed once per update from the Polyak target critic)
+        y = self.td_targets(ro, f, idx)
+        c_loss = torch.tensor(0.0)
+        for _ in range(cfg.critic_steps):
+            q = self._critic_q(self.critic, f)
+            c_loss = ((q - y) ** 2).mean()
+            self.opt_c.zero_grad()
+            c_loss.backward()
+            nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
+            self.opt_c.step()
+        with torch.no_grad():
+            for pt, p in zip(self.target.parameters(), self.critic.parameters()):
+                pt.lerp_(p, cfg.target_tau)
+        stats = {'critic_loss': float(c_loss.detach()), 'capture_time': float(ro['capture_time'].mean()),
+                 'env_steps': int(ro['live'].sum())}
+        bc = cfg.imitation_coef(k)
+        if k < cfg.critic_warmup and bc == 0:
+            return stats
+        # ---- actor (its own steps only: a prefix action was not drawn from pi)
+        sel = f['learn_robot'].any(-1)
+        if not sel.all():
+            f = {kk: v[sel] for kk, v in f.items()}
+            y = y[sel]
+        beta = cfg.beta(k)
+        logits = self.actor(*actor_args(f))
+        logp = torch.log_softmax(logits, -1)                                   # [SB, N, A]
+        with torch.no_grad():
+            q_cf = self.critic.counterfactual_q(f['team_feat'], f['adj'], f['lr_adj'], f['positions'],
+                                                f['action_nodes'], f['t'], f['actions'], coord=self._coord(f))
+            q_a = q_cf.gather(-1, f['actions'].unsqueeze(-1)).squeeze(-1)     # [SB, N]
+            m = torch.ones_like(q_a, dtype=torch.bool)
+            if cfg.counterfactual:
+                adv = q_a - counterfactual_baseline(q_cf, logp)
+                if cfg.normalize_adv:
+                    adv = (adv - adv[m].mean()) / (adv[m].std() + 1e-6)
+            else:
+                adv = q_a
+                if cfg.normalize_adv:
+                    adv = adv / (adv[m].std() + 1e-6)
+        w = None
+        if cfg.expected_capture:   # each step counts with the probability that it is reached
+            w = (f['alive'] / f['alive'].mean().clamp_min(1e-9)).unsqueeze(-1)
+        if not f['learn_robot'].all():   # a prefix explorer's own (non-actor) action is not learned from
+            lr_ = f['learn_robot'].float()
+            w = lr_ if w is None else w * lr_
+        # the policy gradient waits for the critic's warm-up; imitation (if on) does not
+        a_loss = actor_loss(logp, f['actions'], adv, beta, w) \
+            * float(k >= cfg.critic_warmup)
+        if bc > 0:
+            ce = self._imitation_ce(logp, f)
+            a_loss = a_loss + bc * ce
+            stats['imitation_ce'] = float(ce.detach())   # on the whole batch, before this update's steps
+        self._actor_step(a_loss)
+        for _ in range(cfg.imitation_steps if bc > 0 else 0):   # supervised steps: the batch can be reused
+            rows = torch.randperm(len(f['teacher']), generator=self.gen)[:cfg.imitation_rows]
+            mb = {kk: v[rows] for kk, v in f.items()}
+            self._actor_step(bc * self._imitation_ce(torch.log_softmax(self.actor(*actor_args(mb)), -1), mb))
+        with torch.no_grad():
+            ent = masked_entropy(logp, f['action_mask']).mean()
+        stats.update(actor_loss=float(a_loss.detach()), beta=beta, entropy=float(ent))
+        return stats
+
+    def _imitation_ce(self, logp: torch.Tensor, f) -> torch.Tensor:
+        """Mean cross-entropy of the teacher's actions under ``logp [R, N, A]`` (``imitation``)."""
+        return -logp.gather(-1, f['teacher'].unsqueeze(-1)).mean()
+
+    def _actor_step(self, loss: torch.Tensor) -> None:
+        self.opt_a.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
+        self.opt_a.step()
+
+    def policy(self) -> LearnedPolicy:
+        return LearnedPolicy(self.actor, self.static, self.cfg.structure_blind)
+
+
+def train(cfg: TrainConfig, topo, progress: bool = True, log=print) -> dict:
+    """Run training; returns ``{'trainer', 'best_state', 'best_eval', 'curve', 'wall_time'}``."""
+    torch.set_num_threads(max(1, cfg.threads))
+    t0 = time.time()
+    tr = Trainer(cfg, topo)
+    eval_seed = cfg.eval_seed()
+    curve = []
+    best_state, best = None, None
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=cfg.updates, desc='stage-train', unit='upd', file=sys.stderr)
+
+    def do_eval(k):
+        nonlocal best_state, best
+        ev = evaluate(topo, tr.policy(), cfg.eval_episodes, eval_seed, batch=min(cfg.eval_episodes, 1000))
+        tr.actor.train()
+        curve.append({'update': k, 'episodes': tr.episodes_done, 'mean_capture_time': ev.mean_capture_time,
+                      'ci95': ev.ci95, 'wall_s': time.time() - t0})
+        if best is None or ev.mean_capture_time < best.mean_capture_time - 1e-9:
+            best, best_state = ev, copy.deepcopy(tr.actor.state_dict())
+        if bar is None:
+            log(f'update {k}: episodes {tr.episodes_done}, greedy mean capture time {ev.mean_capture_time:.3f} '
+                f'(capture rate {ev.capture_rate:.3f}), wall {time.time() - t0:.0f} s')
+        return ev
+
+    do_eval(0)
+    k = 0
+    for k in range(cfg.updates):
+        st = tr.update(k)
+        if (k + 1) % cfg.eval_every == 0 or k + 1 == cfg.updates:
+            ev = do_eval(k + 1)
+            st['greedy'] = ev.mean_capture_time
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix({kk: f'{v:.3g}' for kk, v in st.items() if kk in ('capture_time', 'greedy', 'entropy', 'critic_loss')})
+        if (time.time() - t0) / 60 > cfg.max_minutes:
+            if (k + 1) % cfg.eval_every:
+                do_eval(k + 1)
+            log(f'stage-train: stopping after {k + 1} updates (max_minutes={cfg.max_minutes})')
+            break
+    if bar is not None:
+        bar.close()
+    tr.actor.load_state_dict(best_state)
+    return {'trainer': tr, 'best_state': best_state, 'best_eval': best, 'curve': curve,
+            'wall_time': time.time() - t0, 'updates_run': k + 1}

@@ -1,0 +1,294 @@
+"""``stage-planner``: one robot's STAGE planner on ROS 2 (thin adapter over :mod:`.planner_core`).
+
+Run one per robot, in namespace ``/<robot>``::
+
+    python -m stage_planner.ros.planner_node --ros-args -r __ns:=/robot1 \\
+        --params-file config/planner.yaml -p robot:=robot1 -p policy:=policies/simple_case/p05.pt
+
+Topics: subscribes ``/<robot>/odom`` (nav_msgs/Odometry; its pose is taken in the map frame -- the
+sim publishes odom == map), ``/<robot>/edge_probe`` and the shared ``/stage/*`` topics (raw JSON
+strings, validated by the core); publishes ``/<robot>/goal_pose`` (geometry_msgs/PoseStamped, frame
+``map``, yaw along the edge), ``/stage/robot_state`` and ``/stage/edge_status``. Parameters:
+:class:`stage_planner.runtime.planner_config.PlannerConfig`. A bad map / policy / parameter prints ONE line
+on stderr and exits 2. Own progress is saved to ``state_file`` after every change (restart resume).
+SIGINT ends the spin with the context still valid: the planner's last words (latency summary, a
+final RobotState with alive=false) still go out; SIGTERM shuts the context down at once.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from typing import List, Optional
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.action import ActionClient
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
+
+from stage_msgs_py import topics
+from stage_msgs_py.node_runner import bad_ros_args, fail
+from stage_msgs_py.qos import command_qos, sensor_qos, shared_state_qos
+from stage_msgs_py.ros import make_publisher
+
+from stage_planner.runtime.arrival import quaternion_from_yaw, yaw_from_quaternion
+from stage_planner.runtime.goal_backend import GoalBackend, PoseGoal, make_backend
+from stage_planner.runtime.planner_config import (ConfigError, PlannerConfig, field_defaults, from_mapping, load_map_for,
+                             load_policy_spec)
+from stage_planner.runtime.planner_core import Log, Phase, PlannerCore, Publish, RuntimeKnowledge, SendGoal
+
+NODE_NAME = 'stage_planner'
+
+
+def default_state_file(robot: str) -> str:
+    home = os.environ.get('ROS_HOME') or os.path.join(os.path.expanduser('~'), '.ros')
+    return os.path.join(home, 'stage_planner', f'{robot}.json')
+
+
+def read_resume(path: str, max_age_s: float, now: float) -> Optional[dict]:
+    """The saved record if present, recent, and of a mission still running; else None."""
+    try:
+        with open(path, 'r', encoding='utf-8') as f:
+            rec = json.load(f)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(rec, dict) or now - float(rec.get('saved', 0)) > max_age_s:
+        return None
+    if rec.get('phase') in (Phase.HOLDING.value, Phase.DONE.value):
+        return None
+    return rec
+
+
+def pose_stamped(g: PoseGoal, stamp) -> PoseStamped:
+    m = PoseStamped()
+    m.header.frame_id = g.frame_id
+    m.header.stamp = stamp
+    m.pose.position.x, m.pose.position.y = g.x, g.y
+    qx, qy, qz, qw = quaternion_from_yaw(g.yaw)
+    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = qx, qy, qz, qw
+    return m
+
+
+class NavigateToPoseBackend(GoalBackend):
+    """Goals as Nav2 ``NavigateToPose`` actions on ``/<robot>/navigate_to_pose`` (a new goal
+    replaces the previous one, as Nav2 preempts). Needs nav2_msgs; progress is still judged from
+    odometry by the planner's watchdog."""
+
+    name = 'navigate_to_pose'
+
+    def __init__(self, node: Node, robot: str):
+        try:
+            from nav2_msgs.action import NavigateToPose
+        except ImportError:
+            raise ConfigError('parameter goal_backend: navigate_to_pose needs nav2_msgs, which is not installed '
+                              '(use pose_topic)') from None
+        self._node, self._type = node, NavigateToPose
+        self.client = ActionClient(node, NavigateToPose, f'/{robot}/navigate_to_pose')
+        self._handle = None
+
+    def send(self, goal: PoseGoal) -> None:
+        if not self.client.server_is_ready():
+            self._node.get_logger().warning('NavigateToPose server not available yet: goal sent anyway',
+                                            throttle_duration_sec=5.0)
+        msg = self._type.Goal()
+        msg.pose = pose_stamped(goal, self._node.get_clock().now().to_msg())
+        self.client.send_goal_async(msg).add_done_callback(self._accepted)
+
+    def _accepted(self, fut) -> None:
+        self._handle = fut.result()
+
+    def cancel(self) -> None:
+        if self._handle is not None:
+            self._handle.cancel_goal_async()
+
+
+class PlannerNode(Node):
+    """One robot's planner, started on construction (a bad parameter, map or policy raises one of
+    ``START_ERRORS``, one line). ``node_kwargs`` go to ``rclpy.node.Node`` (e.g. ``cli_args``)."""
+
+    PROG = 'stage-planner'
+    START_ERRORS = (ConfigError,)
+
+    def __init__(self, **node_kwargs):
+        super().__init__(NODE_NAME, **node_kwargs)
+        values = {}
+        for name, default in field_defaults().items():
+            try:
+                self.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+                values[name] = self.get_parameter(name).value
+            except Exception as e:  # noqa: BLE001 -- rclpy raises several types for a bad override
+                raise ConfigError(f'parameter {name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}') from None
+        self.cfg: PlannerConfig = from_mapping(values)
+        self.topo = load_map_for(self.cfg)
+        self.policy = load_policy_spec(self.cfg.policy, self.topo)
+        if 'torch' in sys.modules:   # B = 1 inference gains nothing from threads; N planners share the cores
+            sys.modules['torch'].set_num_threads(1)
+        self.state_file = self.cfg.state_file or default_state_file(self.cfg.robot)
+        # before any log line: a backend that cannot start is a one-line error too
+        self.goal_pub = self.create_publisher(PoseStamped, topics.goal_pose(self.cfg.robot), command_qos())
+        self.backend = (NavigateToPoseBackend(self, self.cfg.robot) if self.cfg.goal_backend == 'navigate_to_pose'
+                        else make_backend(self.cfg.goal_backend, self._publish_goal))
+        self._start()
+
+    def _start(self) -> None:
+        cfg, topo, now = self.cfg, self.topo, time.time()
+        log = self.get_logger()
+        log.info(cfg.log_line())
+        resume = read_resume(self.state_file, cfg.resume_max_age_s, now)
+        kn = RuntimeKnowledge(topo, self.policy, cfg.seed)
+        t0 = time.perf_counter()
+        kn.warm_up(topo.robot_start_indices())
+        log.info(f'policy warm-up decision took {(time.perf_counter() - t0) * 1e3:.1f} ms')
+        self.core = PlannerCore(topo, cfg, kn, time.time(), resume=resume)
+        self.edge_pub = make_publisher(self, 'edge_status')
+        self.state_pub = make_publisher(self, 'robot_state')
+        self.subs = [self.create_subscription(Odometry, topics.odom(cfg.robot), self._on_odom, sensor_qos()),
+                     self.create_subscription(String, topics.edge_probe(cfg.robot), self._on_probe, shared_state_qos())]
+        for kind, topic in topics.KIND_TOPICS.items():
+            self.subs.append(self.create_subscription(String, topic, self._shared_cb(kind), shared_state_qos()))
+        self.timer = self.create_timer(cfg.decision_period_s, self._on_timer)
+        self._saved = None
+        self._goal_sent_at = None
+        self._cancelled = False
+        self.decision_ms: List[float] = []
+        log.info(f'planner for {cfg.robot} on map {topo.name!r} ({topo.num_nodes} nodes, team '
+                 f'{", ".join(topo.robot_names)}), policy {getattr(self.policy, "name", cfg.policy)!r}, '
+                 f'timing {cfg.timing}, state file {self.state_file}'
+                 + (f', resume record at step {resume.get("step")}' if resume else ''))
+
+    # ------------------------------------------------------------------ inputs
+    def _shared_cb(self, kind: str):
+        def cb(msg: String):
+            self._run(self.core.on_text(kind, msg.data, time.time()))
+        return cb
+
+    def _on_probe(self, msg: String) -> None:
+        self._run(self.core.on_probe_text(msg.data, time.time()))
+
+    def _on_odom(self, msg: Odometry) -> None:
+        t0, c0 = time.perf_counter(), time.thread_time()
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        yaw = yaw_from_quaternion(q.z, q.w, q.x, q.y)
+        cmds = self.core.on_odom(float(p.x), float(p.y), yaw, time.time())
+        self._goal_sent_at = None
+        self._run(cmds)
+        if self._goal_sent_at is not None:
+            # odometry received -> goal_pose published (the decision included; logging and the
+            # state file come after the goal)
+            ms = (self._goal_sent_at - t0) * 1e3
+            self.decision_ms.append(ms)
+            cpu = (self._goal_cpu_at - c0) * 1e3      # wall minus cpu = time preempted by other processes
+            self.get_logger().info(f'decision latency {ms:.2f} ms (odometry -> goal_pose; cpu {cpu:.2f} ms)')
+
+    def _on_timer(self) -> None:
+        self._run(self.core.tick(time.time()))
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_goal(self, g: PoseGoal) -> None:
+        self.goal_pub.publish(pose_stamped(g, self.get_clock().now().to_msg()))
+
+    def _run(self, cmds) -> None:
+        log = self.get_logger()
+        for c in cmds:
+            if isinstance(c, SendGoal):
+                self.backend.send(c.goal)
+                self._goal_sent_at, self._goal_cpu_at = time.perf_counter(), time.thread_time()
+                log.info(f'step {c.goal.step}: goal node {c.goal.node_id} ({c.goal.x:.2f}, {c.goal.y:.2f}, '
+                         f'yaw {c.goal.yaw:.2f})')
+            elif isinstance(c, Publish):
+                (self.edge_pub if c.msg.KIND == 'edge_status' else self.state_pub).publish(c.msg)
+            elif isinstance(c, Log):   # one call site per severity (rclpy requires it)
+                if c.level == 'info':
+                    log.info(c.text)
+                elif c.level == 'warn':
+                    log.warning(c.text)
+                else:
+                    log.error(c.text)
+        if cmds:
+            self._save()
+            if self.core.phase in (Phase.HOLDING, Phase.DONE) and not self._cancelled:
+                self._cancelled = True
+                self.backend.cancel()
+
+    def _save(self) -> None:
+        key = (self.core.step, self.core.node, self.core.phase, len(self.core.kn.pending),
+               self.core.kn.status.tobytes())
+        if key == self._saved or self.core.phase == Phase.INIT:
+            return
+        self._saved = key
+        rec = self.core.resume_record()
+        rec['saved'] = time.time()
+        try:
+            os.makedirs(os.path.dirname(self.state_file) or '.', exist_ok=True)
+            tmp = self.state_file + '.tmp'
+            with open(tmp, 'w', encoding='utf-8') as f:
+                json.dump(rec, f)
+            os.replace(tmp, self.state_file)   # atomic: a SIGKILL never leaves half a record
+        except OSError as e:
+            self.get_logger().warning(f'cannot save state file {self.state_file}: {e}', throttle_duration_sec=10.0)
+
+    def latency_summary(self) -> str:
+        d = np.asarray(self.decision_ms)
+        if not len(d):
+            return 'decision latency: no odometry-triggered decisions'
+        return (f'decision latency over {len(d)} odometry-triggered decisions: median {np.median(d):.2f} ms, '
+                f'p99 {np.percentile(d, 99):.2f} ms, max {d.max():.2f} ms')
+
+    def shutdown(self) -> None:
+        try:
+            self.get_logger().info(self.latency_summary())
+        except Exception:  # noqa: BLE001
+            pass
+        try:
+            self._run(self.core.shutdown_messages(time.time()))
+        except Exception:  # noqa: BLE001 -- the context may already be shut down
+            pass
+
+    def last_words(self, executor=None) -> None:
+        """:meth:`shutdown` (latency summary, final RobotState alive=false), then a few spins of
+        ``executor`` (the one hosting this node; default rclpy's global one) to let them go out."""
+        self.shutdown()
+        for _ in range(3):
+            if not self.context.ok():
+                break
+            if executor is None:
+                rclpy.spin_once(self, timeout_sec=0.05)
+            else:
+                executor.spin_once(timeout_sec=0.05)
+
+
+def main(args: Optional[List[str]] = None) -> int:
+    """``stage-planner`` (``args``: the command line, default ``sys.argv``); returns the exit code."""
+    try:
+        # rclpy handles SIGTERM only: SIGINT stays Python's KeyboardInterrupt (even if the parent
+        # ignored it) and leaves the context valid for the last words
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.SIGTERM)
+    except Exception as e:  # noqa: BLE001 -- e.g. a malformed --ros-args or params file
+        return fail(PlannerNode.PROG, bad_ros_args(e))
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    node = None
+    try:
+        node = PlannerNode()
+        rclpy.spin(node)
+    except PlannerNode.START_ERRORS as e:
+        return fail(PlannerNode.PROG, str(e))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.last_words()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,670 @@
+"""Pure step machine of one robot's STAGE planner (no rclpy; the node is a thin adapter).
+
+Every input is a method taking the wall time ``now`` (seconds) and returning a list of
+:class:`Command` (goals to send, messages to publish, log lines). The adapter executes them.
+
+Phases::
+
+    INIT --(startup_wait_s: resume from own last state or start at the map's start node)--> PROBING
+    PROBING --(every unknown vulnerable edge at the node reported, or probe_timeout_s)--> WAITING
+    WAITING --(lockstep: every live teammate reached this step; both timings: + the reveals at the nodes
+            teammates just announced, each wait bounded by probe_timeout_s from that announcement)
+            --> decide --> NAVIGATING (a 'stay': lockstep goes straight to the next step's PROBING,
+            async holds for async_stay_s)
+    NAVIGATING --(odometry within arrival_radius of the goal)--> step += 1, PROBING
+    NAVIGATING --(watchdog: no progress, goal resent once, still none)--> edge reported BLOCKED
+            (source 'watchdog'), WAITING at the same step (decide again on the updated graph)
+    any --(TargetFound / MissionStatus not running)--> HOLDING;   step == horizon --> DONE
+
+Step semantics equal :mod:`stage_planner.core.env`: step t = number of moves made; at each step the
+team's knowledge (edge statuses, belief) is updated exactly as the pure environment does, so in
+lockstep every planner computes the same joint action (B = 1, greedy) as the pure rollout.
+
+Reveal ordering (the episode contract: a step's reveals are known to the whole team before the
+next decision). (1) A planner announces reaching step t+1 (RobotState) only when PROBING is over,
+i.e. after its probe result for the node is applied and published on /stage/edge_status; while
+PROBING, its heartbeat repeats its last announced state (the step it is leaving), never the new
+step. (2) RobotState and EdgeStatus are separate topics with no ordering between them, so a
+teammate's announcement can arrive before its reveal: a planner does not decide while a live
+teammate's announced node still has unknown vulnerable edges, for at most probe_timeout_s counted
+from when that announcement was HEARD (not from when this planner began waiting: in real time a
+fast robot may wait much longer than probe_timeout_s for the slowest one). On timeout (the
+teammate's own probe timed out -- a real robot with no perception / operator report there -- or a
+message was lost) the edges stay unknown, a throttled warning is logged, and the team decides with
+them prior-weighted; a late report is applied (and relayed) when it arrives and counts from the
+next decision on. The sim bridge reports a robot's probe as soon as it is within the arrival radius
+of its goal (sim_core.SimCore.probe_node), so in simulation the probe is never what waits.
+
+Team knowledge comes only from shared topics (RELIABLE + TRANSIENT_LOCAL). Every edge status this
+planner learns from a teammate is re-broadcast once (relay), so a planner that restarts receives
+every reveal as long as one planner that knew it is alive. Own progress (step, node, belief) is
+persisted by the adapter (``resume_record`` / ``resume=``) because a killed planner's own DDS
+writer, and with it its transient-local history, is gone.
+
+Gone teammates (silent > teammate_timeout_s or alive=false): no longer waited for; they stay in
+the team observation at their last node (the policy was trained on a fixed team size, so they
+cannot be removed from the tensors; their last node keeps being observed as empty of the target,
+which is true for a stopped robot).
+"""
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from stage_msgs_py.codec import (EdgeStatus as EdgeMsg, MessageError, MissionStatus, RobotState,
+                                 TargetFound, check_against_map, from_json)
+from topo_map.graph_state import EdgeStatus
+from topo_map.map_model import TopoMap
+
+from stage_planner.core.env import TeamKnowledge
+from stage_planner.core.observation import MapStatic
+from stage_planner.runtime.arrival import OdomFilter, edge_yaw, max_edge_length
+from stage_planner.runtime.edge_probe import EdgeProbe, TopicEdgeProbe
+from stage_planner.runtime.goal_backend import PoseGoal
+from stage_planner.runtime.planner_config import PlannerConfig, arrival_radius_for
+from stage_planner.runtime.watchdog import NavWatchdog, WatchdogVerdict
+
+
+INIT_SETTLE_S = 0.5   # after the last teammate's first message, before leaving INIT early
+
+
+class Phase(enum.Enum):
+    INIT = 'init'
+    PROBING = 'probing'
+    WAITING = 'waiting'
+    NAVIGATING = 'navigating'
+    HOLDING = 'holding'
+    DONE = 'done'
+
+
+# --------------------------------------------------------------------------- commands
+@dataclass(frozen=True)
+class SendGoal:
+    goal: PoseGoal
+
+
+@dataclass(frozen=True)
+class Publish:
+    """Publish ``msg`` on its shared topic (EdgeStatus / RobotState)."""
+    msg: object
+
+
+@dataclass(frozen=True)
+class Log:
+    level: str      # 'info' | 'warn' | 'error'
+    text: str
+
+
+Command = object   # SendGoal | Publish | Log
+
+
+# --------------------------------------------------------------------------- teammates
+@dataclass
+class Teammate:
+    name: str
+    step: int = -1                 # latest step reported
+    node: int = -1                 # dense node at that step
+    mode: str = 'idle'
+    goal: int = -1                 # dense goal of the latest report
+    alive: bool = True
+    heard: float = -math.inf       # wall time of the last valid message
+    history: Dict[int, int] = field(default_factory=dict)   # step -> dense node
+    reached: Dict[int, float] = field(default_factory=dict)  # step -> wall time its report was first heard
+
+
+class PlannerCore:
+    """One robot's planner.
+
+    Args:
+        topo: the map (overrides applied). cfg: validated :class:`PlannerConfig`.
+        knowledge: a :class:`RuntimeKnowledge` (team knowledge + policy).
+        probe: where reveals at this robot's node come from (default :class:`TopicEdgeProbe`).
+        resume: a previous :meth:`resume_record` (restart), or None.
+    """
+
+    def __init__(self, topo: TopoMap, cfg: PlannerConfig, knowledge, now: float,
+                 probe: Optional[EdgeProbe] = None, resume: Optional[dict] = None):
+        self.topo, self.cfg, self.kn = topo, cfg, knowledge
+        self.probe = probe if probe is not None else TopicEdgeProbe()
+        self.names = list(topo.robot_names)
+        self.me = cfg.robot
+        self.me_idx = self.names.index(self.me)
+        self.N = len(self.names)
+        self.pos_xy = topo.positions()                                   # [n, 2]
+        self.pairs = topo.edge_index_pairs()                             # [E, 2]
+        self.vulnerable = topo.vulnerable_mask()                         # [E]
+        self.incident: List[List[int]] = [[] for _ in range(topo.num_nodes)]
+        for k, (a, b) in enumerate(self.pairs):
+            self.incident[a].append(k)
+            self.incident[b].append(k)
+        self.edge_row = {}
+        for k, (a, b) in enumerate(self.pairs):
+            ida, idb = topo.node_ids[a], topo.node_ids[b]
+            self.edge_row[(min(ida, idb), max(ida, idb))] = k
+        self.radius = arrival_radius_for(cfg, topo)
+        self.horizon = int(topo.scenario.horizon)
+        self.odom_filter = OdomFilter(self.pos_xy, max_edge_length(self.pos_xy, self.pairs), cfg.odom_max_factor)
+        self.watchdog = NavWatchdog(cfg.nav_timeout_s, cfg.progress_epsilon)
+        self.team: Dict[str, Teammate] = {r: Teammate(r) for r in self.names if r != self.me}
+
+        self.phase = Phase.INIT
+        self.init_deadline = now + cfg.startup_wait_s
+        self.resume = resume
+        self.step = 0
+        self.node = self.topo.robot_start_indices()[self.me_idx]
+        self.goal = self.node
+        self.phase_since = now           # when the current phase began
+        self.started_at = now            # when INIT ended (a never-heard teammate times out from here)
+        self.map_hash = topo.content_hash()
+        self.pose: Optional[tuple] = None  # last valid (x, y, yaw)
+        self.stop_reason = ''
+        self.last_state_pub = -math.inf
+        self.announced: Optional[RobotState] = None   # the last RobotState published (PROBING heartbeat)
+        self.decisions = 0
+        self._warned: Dict[str, float] = {}
+        self._suppressed: Dict[str, int] = {}
+        self.rejected = 0                # messages rejected with a warning (all topics)
+        self.history: Dict[int, int] = {}   # own step -> dense node
+        self.wire_reveals: Dict[tuple, str] = {}   # edge ids -> status, every valid EdgeStatus received
+        self._init_reveals: List[tuple] = []       # (edge row, status, source, reporter) applied during INIT
+
+    # ================================================================ helpers
+    def _warn(self, key: str, text: str, now: float) -> List[Command]:
+        """A throttled warning: at most one per ``key`` every warn_throttle_s."""
+        last = self._warned.get(key, -math.inf)
+        if now - last < self.cfg.warn_throttle_s:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return []
+        self._warned[key] = now
+        n = self._suppressed.pop(key, 0)
+        return [Log('warn', text + (f' ({n} similar suppressed)' if n else ''))]
+
+    def _reject(self, key: str, text: str, now: float) -> List[Command]:
+        self.rejected += 1
+        return self._warn(key, text, now)
+
+    def nid(self, v: int) -> int:
+        return int(self.topo.node_ids[v])
+
+    def _state_msg(self, now: float, mode: str, alive: bool = True) -> RobotState:
+        return RobotState(robot=self.me, node=self.nid(self.node), goal=self.nid(self.goal), step=self.step,
+                          mode=mode, alive=alive, stamp=max(now, 0.0))
+
+    def _mode(self) -> str:
+        return {Phase.NAVIGATING: 'moving', Phase.HOLDING: 'holding', Phase.DONE: 'done',
+                Phase.INIT: 'idle'}.get(self.phase, 'arrived')
+
+    def _publish_state(self, now: float) -> List[Command]:
+        self.last_state_pub = now
+        self.announced = self._state_msg(now, self._mode())
+        return [Publish(self.announced)]
+
+    def _heartbeat(self, now: float) -> List[Command]:
+        """Liveness. While PROBING, ``self.step`` already counts the node just reached, but the team
+        must not hear of that arrival before its probe result (a lockstep teammate would decide the
+        next step at once, without the reveal): repeat the last announced state instead."""
+        if self.phase != Phase.PROBING:
+            return self._publish_state(now)
+        self.last_state_pub = now
+        if self.announced is None:     # nothing announced yet (start-up / resume): stay silent
+            return []
+        return [Publish(dataclasses.replace(self.announced, stamp=max(now, 0.0)))]
+
+    def snapshot(self) -> tuple:
+        """Everything a message could change (tests compare it before/after a rejected message)."""
+        team = tuple((t.name, t.step, t.node, t.alive, tuple(sorted(t.history.items()))) for t in self.team.values())
+        return (self.phase, self.step, self.node, self.goal, self.kn.status.tobytes(),
+                np.round(self.kn.belief, 12).tobytes(), team, self.stop_reason)
+
+    def resume_record(self) -> dict:
+        """What the adapter persists after each step (restart support)."""
+        return {'robot': self.me, 'map_hash': self.map_hash, 'step': self.step,
+                'node': self.nid(self.node), 'knowledge': self.kn.record(),
+                'phase': self.phase.value, 'stop_reason': self.stop_reason}
+
+    # ================================================================ start-up
+    def tick(self, now: float) -> List[Command]:
+        """Timers: start-up, probe timeout, teammate timeouts, watchdog, heartbeat."""
+        out: List[Command] = []
+        if self.phase == Phase.INIT:
+            # start at the deadline, or once every teammate was heard (+ a settle time for the
+            # transient-local history on the other topics): a restarted planner resumes quickly
+            heard = [t.heard for t in self.team.values()]
+            if now >= self.init_deadline or (heard and min(heard) > -math.inf
+                                             and now - max(heard) >= min(INIT_SETTLE_S, self.cfg.startup_wait_s)):
+                out += self._start(now)
+            return out
+        out += self._check_teammates(now)
+        if self.phase == Phase.PROBING:
+            out += self._try_finish_probe(now)
+        elif self.phase == Phase.WAITING:
+            out += self._try_decide(now)
+        elif self.phase == Phase.NAVIGATING and self.goal == self.node:
+            if now - self.phase_since >= self.cfg.async_stay_s:
+                out += self._arrive(now)
+        elif self.phase == Phase.NAVIGATING:
+            out += self._check_watchdog(now)
+        if now - self.last_state_pub >= self.cfg.state_period_s:
+            out += self._heartbeat(now)
+        return out
+
+    def _start(self, now: float) -> List[Command]:
+        out: List[Command] = []
+        self.started_at = now
+        r = self.resume
+        if r and r.get('robot') == self.me and r.get('map_hash') == self.map_hash \
+                and self.topo.has_node(r.get('node', -1)):
+            self.step = int(r['step'])
+            self.node = self.goal = self.topo.index(int(r['node']))
+            if r.get('knowledge'):
+                self.kn.restore(r['knowledge'])
+                for k, s, src, who in self._init_reveals:   # learnt over DDS while we were down
+                    out += self._apply_edge(k, s, src, now, who)[1]
+            out.append(Log('info', f'resuming at step {self.step}, node {r["node"]} (from own last state)'))
+            if r.get('phase') in (Phase.HOLDING.value, Phase.DONE.value):
+                self.phase, self.stop_reason = Phase(r['phase']), r.get('stop_reason', '')
+                return out + self._publish_state(now)
+        else:
+            if r:
+                out.append(Log('warn', 'ignoring resume record: it belongs to another robot or map'))
+            out.append(Log('info', f'starting fresh at step 0, node {self.nid(self.node)}'))
+        self.history[self.step] = self.node
+        self.phase, self.phase_since = Phase.PROBING, now
+        heard = ', '.join(f'{t.name} step {t.step}' for t in self.team.values() if t.step >= 0) or 'none'
+        wire = ', '.join(f'[{a}, {b}] {s}' for (a, b), s in sorted(self.wire_reveals.items())) or 'none'
+        out.append(Log('info', f'at start-up received reveals: {wire}; teammates: {heard}'))
+        return out + self._try_finish_probe(now)
+
+    # ================================================================ teammates
+    def _check_teammates(self, now: float) -> List[Command]:
+        out: List[Command] = []
+        for t in self.team.values():
+            if t.alive and now - t.heard > self.cfg.teammate_timeout_s and self.phase != Phase.INIT:
+                if t.heard == -math.inf and now - self.started_at < self.cfg.teammate_timeout_s:
+                    continue   # never heard: give it teammate_timeout_s from our start
+                t.alive = False
+                out.append(Log('warn', f'teammate {t.name} silent for more than {self.cfg.teammate_timeout_s:g} s:'
+                                       f' counted as gone (last node {self.nid(t.node) if t.node >= 0 else "?"})'))
+        if out and self.phase == Phase.WAITING:
+            out += self._try_decide(now)
+        return out
+
+    def _live_teammates(self) -> List[Teammate]:
+        return [t for t in self.team.values() if t.alive]
+
+    def team_nodes(self, step: int) -> np.ndarray:
+        """``[N]`` dense node of every robot at ``step`` (teammates: that step's report, else latest)."""
+        out = np.zeros(self.N, dtype=np.int64)
+        for i, name in enumerate(self.names):
+            if name == self.me:
+                out[i] = self.history.get(step, self.node)
+            else:
+                t = self.team[name]
+                # lockstep: where it was at this step; async: where it is now
+                v = t.history.get(step, t.node) if self.cfg.timing == 'lockstep' else t.node
+                out[i] = v if v >= 0 else self.topo.robot_start_indices()[i]
+        return out
+
+    # ================================================================ edge knowledge
+    def _apply_edge(self, k: int, status: EdgeStatus, source: str, now: float,
+                    reporter: str) -> tuple:
+        """Apply one edge report. Returns (changed, commands)."""
+        old = EdgeStatus(int(self.kn.status[k]))
+        if old == status:
+            return False, []
+        downgrade_ok = source in ('watchdog', 'operator')
+        if old != EdgeStatus.UNKNOWN and not (old == EdgeStatus.PASSABLE and status == EdgeStatus.BLOCKED
+                                              and downgrade_ok):
+            a, b = self.pairs[k]
+            return False, self._reject(f'edge_conflict:{k}:{status}', f'rejected edge_status for edge [{self.nid(a)}, {self.nid(b)}] '
+                                       f'from {reporter} (source {source}): says {status.name.lower()} but it is known '
+                                       f'{old.name.lower()}', now)
+        self.kn.apply(k, status)
+        return True, []
+
+    def _edge_msg(self, k: int, status: EdgeStatus, now: float, source: str, reporter: Optional[str] = None) -> EdgeMsg:
+        a, b = self.pairs[k]
+        return EdgeMsg(edge=(self.nid(a), self.nid(b)), status='passable' if status == EdgeStatus.PASSABLE else 'blocked',
+                       reporter=reporter or self.me, stamp=max(now, 0.0), source=source)
+
+    # ================================================================ shared-topic inputs
+    def on_text(self, kind: str, text, now: float) -> List[Command]:
+        """A raw JSON payload from a shared topic (``kind`` = message kind of that topic)."""
+        try:
+            msg = check_against_map(from_json(text, kind), self.topo)
+        except MessageError as e:   # throttled per distinct error: repeats of one fault stay quiet
+            return self._reject(f'bad_{kind}:{e}', f'rejected message: {e}', now)
+        if kind == 'edge_status':
+            return self.on_edge_status(msg, now)
+        if kind == 'robot_state':
+            return self.on_robot_state(msg, now)
+        if kind == 'target_found':
+            return self.on_target_found(msg, now)
+        if kind == 'mission_status':
+            return self.on_mission_status(msg, now)
+        return []
+
+    def on_probe_text(self, text, now: float) -> List[Command]:
+        """A raw JSON EdgeStatus from ``/<robot>/edge_probe``."""
+        try:
+            msg = check_against_map(from_json(text, 'edge_status'), self.topo)
+        except MessageError as e:
+            return self._reject(f'bad_probe:{e}', f'rejected edge_probe message: {e}', now)
+        k = self.edge_row[msg.edge]
+        if isinstance(self.probe, TopicEdgeProbe):
+            self.probe.feed(k, EdgeStatus.PASSABLE if msg.passable else EdgeStatus.BLOCKED)
+        if self.phase == Phase.PROBING:
+            return self._try_finish_probe(now)
+        return []
+
+    def on_edge_status(self, msg: EdgeMsg, now: float) -> List[Command]:
+        k = self.edge_row[msg.edge]
+        self.wire_reveals.setdefault(msg.edge, msg.status)
+        status = EdgeStatus.PASSABLE if msg.passable else EdgeStatus.BLOCKED
+        if status == EdgeStatus.PASSABLE and not self.vulnerable[k]:
+            return []   # a non-vulnerable edge is passable unless a watchdog said otherwise
+        changed, out = self._apply_edge(k, status, msg.source, now, msg.reporter)
+        if changed and self.phase == Phase.INIT:
+            self._init_reveals.append((k, status, msg.source, msg.reporter))
+        if changed:
+            # relay once so the reveal outlives its original publisher (restart recovery)
+            out.append(Publish(msg))
+            if self.phase == Phase.WAITING:
+                out += self._try_decide(now)
+        return out
+
+    def on_robot_state(self, msg: RobotState, now: float) -> List[Command]:
+        if msg.robot == self.me:
+            if self.phase == Phase.INIT and (self.resume is None or msg.step > int(self.resume.get('step', -1))) \
+                    and msg.alive:
+                self.resume = {'robot': self.me, 'map_hash': self.map_hash, 'step': msg.step,
+                               'node': msg.node}
+            return []     # our own echo
+        t = self.team[msg.robot]
+        v = self.topo.index(msg.node)
+        if msg.step < t.step:
+            return self._reject(f'stale_state:{msg.robot}', f'rejected robot_state from {msg.robot}: step {msg.step} is older '
+                                f'than its known step {t.step}', now)
+        known = t.history.get(msg.step)
+        if known is not None and known != v:
+            return self._reject(f'conflict_state:{msg.robot}', f'rejected robot_state from {msg.robot}: node {msg.node} at step '
+                                f'{msg.step} contradicts node {self.nid(known)} already reported', now)
+        out: List[Command] = []
+        if not t.alive and msg.alive:
+            out.append(Log('info', f'teammate {msg.robot} is back'))
+        t.step, t.node, t.mode, t.alive, t.heard = msg.step, v, msg.mode, msg.alive, now
+        t.goal = self.topo.index(msg.goal)
+        if msg.step not in t.history:
+            t.reached[msg.step] = now      # dates the bounded wait for its reveals (_team_ready)
+        t.history[msg.step] = v
+        if not msg.alive:
+            out.append(Log('warn', f'teammate {msg.robot} reports alive=false: counted as gone'))
+        if self.phase == Phase.WAITING:
+            out += self._try_decide(now)
+        return out
+
+    def on_target_found(self, msg: TargetFound, now: float) -> List[Command]:
+        if self.phase in (Phase.HOLDING, Phase.DONE):
+            return []
+        # the finder must be at (or heading for) the node it names, as far as we know
+        v = self.topo.index(msg.node)
+        if msg.robot == self.me:
+            where = {self.node, self.goal} if self.phase != Phase.INIT else {v}
+        else:
+            t = self.team[msg.robot]
+            where = {t.node, t.goal} if t.node >= 0 else {v}
+        if v not in where:
+            return self._reject(f'conflict_found:{msg.robot}', f'rejected target_found: {msg.robot} is not at or '
+                                f'heading for node {msg.node} (known: {sorted(self.nid(w) for w in where if w >= 0)})', now)
+        return self._hold(now, f'target found by {msg.robot} at node {msg.node}')
+
+    def on_mission_status(self, msg: MissionStatus, now: float) -> List[Command]:
+        if msg.state == 'running' or self.phase in (Phase.HOLDING, Phase.DONE):
+            return []
+        return self._hold(now, f'mission {msg.state} at step {msg.step}')
+
+    def _hold(self, now: float, why: str) -> List[Command]:
+        self.watchdog.stop()
+        self.phase, self.stop_reason = Phase.HOLDING, why
+        return [Log('info', f'holding: {why}')] + self._publish_state(now)
+
+    # ================================================================ odometry
+    def on_odom(self, x: float, y: float, yaw: float, now: float) -> List[Command]:
+        why = self.odom_filter.check(x, y)
+        if why is not None or not math.isfinite(yaw):
+            self.rejected += 1
+            return self._warn('bad_odom', f'ignored odometry: {why or "heading is not finite"}', now)
+        self.pose = (x, y, yaw)
+        if self.phase != Phase.NAVIGATING or self.goal == self.node:   # (an async stay ends in tick)
+            return []
+        gx, gy = self.pos_xy[self.goal]
+        d = math.hypot(gx - x, gy - y)
+        self.watchdog.progress(now, d)
+        if d <= self.radius:
+            return self._arrive(now)
+        return []
+
+    def _arrive(self, now: float) -> List[Command]:
+        self.watchdog.stop()
+        self.step += 1
+        self.node = self.goal
+        self.history[self.step] = self.node
+        self.phase, self.phase_since = Phase.PROBING, now
+        return self._try_finish_probe(now)
+
+    # ================================================================ probing
+    def _try_finish_probe(self, now: float) -> List[Command]:
+        out: List[Command] = []
+        unknown = [k for k in self.incident[self.node] if self.kn.status[k] == EdgeStatus.UNKNOWN]
+        for k, s in self.probe.lookup_all(unknown).items():
+            changed, cmds = self._apply_edge(k, s, 'probe', now, self.me)
+            out += cmds
+            if changed:
+                out.append(Publish(self._edge_msg(k, s, now, 'probe')))
+        left = [k for k in self.incident[self.node] if self.kn.status[k] == EdgeStatus.UNKNOWN]
+        if left and now - self.phase_since < self.cfg.probe_timeout_s:
+            return out
+        if left:
+            out += self._warn('probe_timeout', f'no probe result within {self.cfg.probe_timeout_s:g} s for '
+                              f'{len(left)} edge(s) at node {self.nid(self.node)}: they stay unknown', now)
+        self.phase, self.phase_since = Phase.WAITING, now
+        out += self._publish_state(now)
+        return out + self._try_decide(now)
+
+    # ================================================================ deciding
+    def _unrevealed(self) -> List[tuple]:
+        """``(teammate, step, dense node)`` for every live teammate whose node at the step we decide
+        on (lockstep: this step; async: its latest) still has unknown incident edges."""
+        out = []
+        for t in self._live_teammates():
+            s = self.step if self.cfg.timing == 'lockstep' else t.step
+            v = t.history.get(s, t.node)
+            if v >= 0 and any(self.kn.status[k] == EdgeStatus.UNKNOWN for k in self.incident[v]):
+                out.append((t, s, v))
+        return out
+
+    def _team_ready(self, now: float) -> bool:
+        if self.cfg.timing == 'lockstep':
+            for t in self._live_teammates():
+                if t.step < self.step:
+                    return False
+        # a teammate publishes its reveals before announcing its arrival, but on another topic: wait
+        # until they are in, at most probe_timeout_s from when we heard the announcement (see the
+        # module docstring, "Reveal ordering")
+        for t, s, _v in self._unrevealed():
+            if now - t.reached.get(s, -math.inf) < self.cfg.probe_timeout_s:
+                return False
+        return True
+
+    def _try_decide(self, now: float) -> List[Command]:
+        if self.phase != Phase.WAITING:
+            return []
+        if self.step >= self.horizon:
+            self.phase, self.stop_reason = Phase.DONE, f'horizon {self.horizon} reached'
+            return [Log('info', f'done: {self.stop_reason}')] + self._publish_state(now)
+        if not self._team_ready(now):
+            return []
+        out: List[Command] = []
+        for t, _s, v in self._unrevealed():
+            out += self._warn(f'reveal_timeout:{t.name}:{v}', f'no reveal for the unknown edge(s) at node {self.nid(v)} '
+                              f'within {self.cfg.probe_timeout_s:g} s of {t.name} announcing it: deciding with them '
+                              f'unknown', now)
+        return out + self._decide(now)
+
+    def _decide(self, now: float) -> List[Command]:
+        nodes = self.team_nodes(self.step)
+        slot = int(self.kn.decide(nodes, self.step, self.me_idx))
+        self.decisions += 1
+        nbrs = self.kn.action_nodes(self.node)                       # [A]
+        target = int(nbrs[slot]) if 0 <= slot < len(nbrs) else self.node
+        if target != self.node:
+            k = self.kn.edge_id(self.node, target)
+            if k is None or self.kn.status[k] != EdgeStatus.PASSABLE:
+                target = self.node
+        self.goal = target
+        if target == self.node:     # stay: the goal is the current node (current heading)
+            if self.cfg.timing == 'lockstep':   # the move is instantaneous; teammates pace the steps
+                return [SendGoal(self.goal_pose())] + self._publish_state(now) + self._arrive(now)
+            # async: a stay lasts async_stay_s (else a staying robot would run through its steps at once)
+            self.phase, self.phase_since = Phase.NAVIGATING, now
+            return [SendGoal(self.goal_pose())] + self._publish_state(now)
+        self.phase, self.phase_since = Phase.NAVIGATING, now
+        d = math.inf
+        if self.pose is not None:
+            gx, gy = self.pos_xy[target]
+            d = math.hypot(gx - self.pose[0], gy - self.pose[1])
+        self.watchdog.start(now, d)
+        return [SendGoal(self.goal_pose())] + self._publish_state(now)
+
+    def goal_pose(self) -> PoseGoal:
+        """The current goal as a map-frame pose: heading along the edge, or current heading for stay."""
+        if self.goal != self.node:
+            yaw = edge_yaw(self.pos_xy, self.node, self.goal)
+        else:
+            yaw = self.pose[2] if self.pose is not None else 0.0
+        gx, gy = self.pos_xy[self.goal]
+        return PoseGoal(node_id=self.nid(self.goal), x=float(gx), y=float(gy), yaw=float(yaw),
+                        frame_id=self.topo.frame_id, step=self.step + 1)
+
+    # ================================================================ watchdog
+    def _check_watchdog(self, now: float) -> List[Command]:
+        v = self.watchdog.check(now)
+        if v == WatchdogVerdict.OK:
+            return []
+        if v == WatchdogVerdict.RESEND:
+            return [Log('warn', f'no progress toward node {self.nid(self.goal)} for {self.cfg.nav_timeout_s:g} s:'
+                                f' re-sending the goal'), SendGoal(self.goal_pose())]
+        k = self.kn.edge_id(self.node, self.goal)
+        out: List[Command] = [Log('warn', f'still no progress toward node {self.nid(self.goal)}: reporting edge '
+                                          f'[{self.nid(self.node)}, {self.nid(self.goal)}] blocked and deciding again')]
+        if k is not None:
+            changed, cmds = self._apply_edge(k, EdgeStatus.BLOCKED, 'watchdog', now, self.me)
+            out += cmds
+            if changed:
+                out.append(Publish(self._edge_msg(k, EdgeStatus.BLOCKED, now, 'watchdog')))
+        self.goal = self.node
+        self.phase, self.phase_since = Phase.WAITING, now
+        return out + self._try_decide(now)
+
+    def shutdown_messages(self, now: float) -> List[Command]:
+        """Sent on a clean shutdown: teammates stop waiting for us."""
+        return [Publish(self._state_msg(now, 'done', alive=False))]
+
+
+# --------------------------------------------------------------------------- knowledge + policy
+class RuntimeKnowledge:
+    """The team knowledge of one planner, kept with THE SAME code as the environment
+    (:class:`stage_planner.core.env.TeamKnowledge`), plus the policy that decides on it.
+
+    Reveals arrive one message at a time; they are buffered (``pending``) and applied together when
+    the step is complete (:meth:`sync`), exactly like the environment applies one step's reveals
+    (this matters for the Eq. 5 drop sets). ``status [E]`` is the running view including pending
+    reveals; ``belief [n]`` is the belief of the last synced step.
+    """
+
+    def __init__(self, topo: TopoMap, policy, seed: int = 0):
+        self.static = MapStatic.from_topo(topo)
+        self.policy = policy
+        self.rng = np.random.default_rng(seed)
+        self.tk = None                                   # env.TeamKnowledge, created at the first sync
+        self.status = np.where(self.static.vulnerable, int(EdgeStatus.UNKNOWN),
+                               int(EdgeStatus.PASSABLE)).astype(np.int8)      # [E]
+        self.pending: Dict[int, bool] = {}               # edge row -> passable, not yet in tk
+        self._edge = {}
+        for k, (a, b) in enumerate(self.static.pairs):
+            self._edge[(int(a), int(b))] = self._edge[(int(b), int(a))] = k
+
+    @property
+    def belief(self) -> np.ndarray:
+        return self.tk.belief if self.tk is not None else self.static.target_prior
+
+    def edge_id(self, a: int, b: int) -> Optional[int]:
+        return self._edge.get((a, b))
+
+    def action_nodes(self, v: int) -> np.ndarray:
+        """``[A]`` node of each action slot from dense node v."""
+        return self.static.action_nodes(np.asarray([v]))[0]
+
+    def apply(self, k: int, status: EdgeStatus) -> None:
+        self.status[k] = int(status)
+        self.pending[k] = status == EdgeStatus.PASSABLE
+
+    def sync(self, nodes: np.ndarray, step: int) -> None:
+        """Bring the environment knowledge to ``step`` with team positions ``nodes [N]``."""
+        rev = sorted(self.pending.items())
+        self.pending = {}
+        if self.tk is None:
+            self.tk = TeamKnowledge(self.static, nodes, rev)
+            self.tk.k.t[0] = step          # a fresh start at step > 0 (restart without record)
+        elif self.tk.t < step:
+            while self.tk.t < step - 1:   # only after a restart without record: approximate
+                self.tk.apply_step(nodes)
+            self.tk.apply_step(nodes, rev)
+        else:
+            self.tk.apply_reveals(rev)     # re-decision at the same step (watchdog)
+        self.status = self.tk.status.copy()
+
+    def warm_up(self, nodes: np.ndarray) -> None:
+        """One throw-away decision on a scratch copy of the start knowledge: lazy initialisation in
+        the policy (torch kernels, allocator) happens at start-up, not in the first real decision."""
+        self.policy.act(TeamKnowledge(self.static, nodes, []).observation(), np.random.default_rng(0), greedy=True)
+
+    def decide(self, nodes: np.ndarray, step: int, me: int) -> int:
+        """Sync to ``step`` and return robot ``me``'s action slot (policy on B = 1, greedy)."""
+        self.sync(nodes, step)
+        slots = np.asarray(self.policy.act(self.tk.observation(), self.rng, greedy=True))
+        return int(slots.reshape(-1)[me])
+
+    def record(self) -> dict:
+        """JSON-able knowledge for a restart (exact: includes belief and mediators)."""
+        rec = {'status': self.status.tolist(), 'pending': [[k, v] for k, v in self.pending.items()]}
+        if self.tk is not None:
+            k = self.tk.k
+            rec.update(t=int(k.t[0]), positions=k.positions[0].tolist(), belief=k.belief[0].tolist(),
+                       tk_status=k.status[0].tolist(), mediators=np.flatnonzero(k.mediators[0].ravel()).tolist())
+        return rec
+
+    def restore(self, rec: dict) -> None:
+        st = np.asarray(rec.get('status', []), dtype=np.int8)
+        if st.shape != self.status.shape:
+            return
+        self.status = st
+        self.pending = {int(k): bool(v) for k, v in rec.get('pending', [])}
+        if 'tk_status' in rec:
+            tk = TeamKnowledge(self.static, rec['positions'], [])
+            k = tk.k
+            k.t[0] = rec['t']
+            k.belief[0] = np.asarray(rec['belief'], dtype=np.float64)
+            init = np.where(self.static.vulnerable, int(EdgeStatus.UNKNOWN), int(EdgeStatus.PASSABLE))
+            rows = [(e, s == int(EdgeStatus.PASSABLE)) for e, s in enumerate(rec['tk_status']) if s != init[e]]
+            tk.apply_reveals(rows)
+            med = np.zeros(k.mediators[0].size, bool)
+            med[np.asarray(rec['mediators'], dtype=np.int64)] = True
+            k.mediators[0] = med.reshape(k.mediators[0].shape)
+            k.belief[0] = np.asarray(rec['belief'], dtype=np.float64)   # apply_reveals does not touch it
+            self.tk = tk

@@ -1,0 +1,156 @@
+"""``stage-report-edge``: an operator reports one edge status to the running STAGE team.
+
+    stage-report-edge --map simple_case --edge 3 16 --status blocked
+    stage-report-edge --map simple_case --edge 3 16 --status passable --robot robot1
+
+Publishes one :class:`stage_msgs_py.codec.EdgeStatus` (``source='operator'``) on
+``/stage/edge_status``, or on ``/<robot>/edge_probe`` with ``--robot`` (then it enters that
+robot's probe input like a perception report), with the shared QoS (reliable, transient local).
+The report is validated against the map first. It then waits up to ``--timeout`` seconds for a
+subscriber to match, publishes, and waits for every matched subscriber to acknowledge the sample
+(for the rest of the timeout, but at least ``ACK_MIN_WAIT_SEC``).
+
+Exit codes: 0 delivered; 1 nobody listened / not acknowledged within the timeout; 2 bad input
+(flag, map, edge, robot: ONE line on stderr); 130 interrupted (SIGINT).
+
+Part of topo_map (not stage_msgs_py): it validates against a map, and the wire contract package
+must not depend on the map package.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import List, Optional
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+from stage_msgs_py import topics
+from stage_msgs_py.codec import EDGE_SOURCES, EDGE_STATUSES, EdgeStatus, MessageError, check_against_map
+from stage_msgs_py.ros import make_publisher
+
+from topo_map.loader import add_override_args, load_map, overrides_from_args
+
+PROG = 'stage-report-edge'
+EXIT_OK, EXIT_NO_LISTENER, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+ACK_MIN_WAIT_SEC = 4.0   # acknowledgement wait, at least this long (> one Fast DDS heartbeat period)
+
+
+@dataclass(frozen=True)
+class ReportEdgeConfig:
+    """What to report and how long to wait (from the command line)."""
+
+    map: str = ''                 # shipped map name or map YAML path (validation only)
+    edge: tuple = ()              # (a, b) node ids
+    status: str = 'blocked'       # 'passable' | 'blocked'
+    reporter: str = 'operator'    # who reports (free text, non-empty)
+    robot: Optional[str] = None   # publish on /<robot>/edge_probe instead of /stage/edge_status
+    source: str = 'operator'      # EdgeStatus.source
+    timeout: float = 5.0          # seconds to wait for a subscriber to match and acknowledge
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    def error(self, message):  # argparse prints usage + message; we want one line
+        print(f'{self.prog}: error: {message} (see --help)', file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _OneLineParser(prog=PROG, description='Report one edge status to the STAGE team (see module doc).')
+    p.add_argument('--map', required=True, help='shipped map name or path to a map YAML')
+    p.add_argument('--edge', required=True, nargs=2, type=int, metavar=('A', 'B'), help='edge node ids')
+    p.add_argument('--status', required=True, choices=EDGE_STATUSES)
+    p.add_argument('--reporter', default='operator', help='who reports (default: operator)')
+    p.add_argument('--robot', default=None, help='publish on /<ROBOT>/edge_probe (that robot\'s probe input)')
+    p.add_argument('--source', default='operator', choices=EDGE_SOURCES, help='EdgeStatus.source (default: operator)')
+    p.add_argument('--timeout', type=float, default=5.0, help='seconds to wait for a listener (default: 5)')
+    add_override_args(p)   # --num-robots etc.: robot names beyond the map's own
+    return p
+
+
+def _fail(message: str, code: int = EXIT_BAD_INPUT) -> int:
+    print(f'{PROG}: {message}', file=sys.stderr, flush=True)
+    return code
+
+
+def prepare(args) -> tuple:
+    """Validate everything without ROS: ``(config, EdgeStatus, topic)``; ValueError (one line) if bad."""
+    if not (args.timeout > 0 and args.timeout < 3600):
+        raise ValueError(f'--timeout must be in (0, 3600) seconds, got {args.timeout}')
+    cfg = ReportEdgeConfig(args.map, tuple(args.edge), args.status, args.reporter, args.robot,
+                           args.source, args.timeout)
+    topo = load_map(cfg.map, overrides_from_args(args))        # MapError is a ValueError
+    msg = EdgeStatus(cfg.edge, cfg.status, cfg.reporter, time.time(), source=cfg.source)
+    check_against_map(msg, topo)
+    topic = topics.EDGE_STATUS
+    if cfg.robot is not None:
+        topic = topics.edge_probe(cfg.robot)                    # TopicError on a bad name
+        if cfg.robot not in topo.robot_names:
+            raise MessageError('edge_status', f'--robot: unknown robot {cfg.robot!r} in map {topo.name!r} '
+                                              f'(robots: {", ".join(topo.robot_names)})')
+    return cfg, msg, topic
+
+
+def publish_and_wait(msg: EdgeStatus, topic: str, timeout: float, ros_args: List[str]) -> int:
+    rclpy.init(args=ros_args)
+    node = None
+    try:
+        node = rclpy.create_node(f'stage_report_edge_{os.getpid()}')
+        pub = make_publisher(node, topic, kind='edge_status')
+        ex = SingleThreadedExecutor()
+        ex.add_node(node)
+        deadline = time.monotonic() + timeout
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        n = pub.get_subscription_count()
+        if n == 0:
+            return _fail(f'nobody subscribed to {topic} within {timeout:g} s (is the team running, '
+                         f'same ROS_DOMAIN_ID?)', EXIT_NO_LISTENER)
+        # Publish once matched (a live sample arrives in ~1 ms; a historical one published before
+        # the match waits for a heartbeat). Fast DDS readers acknowledge only when the writer's
+        # heartbeat asks (period ~3 s), so the acknowledgement wait below typically lasts 0-3 s.
+        pub.publish(msg)
+        ack_wait = max(ACK_MIN_WAIT_SEC, deadline - time.monotonic())
+        if not pub.raw.wait_for_all_acked(Duration(seconds=ack_wait)):
+            return _fail(f'{n} subscriber(s) matched on {topic} but did not acknowledge within {ack_wait:.1f} s',
+                         EXIT_NO_LISTENER)
+        a, b = msg.edge
+        print(f'{PROG}: reported edge [{a}, {b}] {msg.status} on {topic} ({n} subscriber(s))', flush=True)
+        return EXIT_OK
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return _fail('interrupted', EXIT_INTERRUPTED)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # split off --ros-args ... (kept for rclpy), parse the rest ourselves
+    if '--ros-args' in argv:
+        k = argv.index('--ros-args')
+        argv, ros_tail = argv[:k], argv[k:]
+    else:
+        ros_tail = []
+    try:
+        args = build_parser().parse_args(argv)
+        cfg, msg, topic = prepare(args)
+    except SystemExit as e:   # argparse: --help (0) or a one-line error (2)
+        return int(e.code or 0)
+    except ValueError as e:   # MapError, MessageError, TopicError: all one line
+        return _fail(str(e))
+    except KeyboardInterrupt:
+        return _fail('interrupted', EXIT_INTERRUPTED)
+    try:
+        return publish_and_wait(msg, topic, cfg.timeout, [PROG] + ros_tail)
+    except KeyboardInterrupt:
+        return _fail('interrupted', EXIT_INTERRUPTED)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
