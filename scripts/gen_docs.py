@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import ast
 import io
-import os
 import sys
 import tokenize
 from pathlib import Path
@@ -281,7 +280,7 @@ def figure_nodes() -> List[Tuple[str, str, str]]:
     """(role, fully qualified node name, executable) of a simulated 2-robot simple_case team."""
     from stage_planner.bringup.nodes_spec import BringupConfig, node_list
     try:
-        from stage_planner.bringup.supervisor import WATCH
+        from stage_planner.bringup.mission import WATCH
         watch = (WATCH.name, 'stage-bringup helper')
     except Exception:   # noqa: BLE001
         watch = ('mission_watch', 'stage-bringup helper')

@@ -1,8 +1,9 @@
 """The import contract of the workspace, checked statically on every module's import statements
 (module-level AND function-level, so a lazy import cannot hide a cycle or a forbidden edge).
 
-* no cycle between modules, and packages depend one way:
-  stage_msgs_py <- topo_map <- stage_planner <- sim_bridge? no: sim_bridge uses the pure core only;
+* no cycle between modules, and packages depend one way: stage_msgs_py <- topo_map <- stage_planner,
+  sim_bridge; sim_bridge uses only stage_planner.core (the episode contract it shares with the
+  trainer), and only stage_planner's deployment layers (bringup/, demo/) host sim_bridge's nodes;
 * stage_planner's layers import downwards only:
   core < planners < learning < registry < runtime < ros < bringup < cli, demo;
 * the trainer (learning.train) is imported only by entry points (cli/);
@@ -24,7 +25,9 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PKG_DIRS = {'stage_msgs_py': 'ros2_ws/src/stage_msgs_py/stage_msgs_py', 'topo_map': 'ros2_ws/src/topo_map/topo_map',
             'stage_planner': 'ros2_ws/src/stage_planner/stage_planner', 'sim_bridge': 'sim_bridge/sim_bridge'}
-PKG_RANK = {'stage_msgs_py': 0, 'topo_map': 1, 'stage_planner': 2, 'sim_bridge': 3}
+PKG_RANK = {'stage_msgs_py': 0, 'topo_map': 1, 'stage_planner': 2, 'sim_bridge': 2}
+CROSS = {('sim_bridge', 'stage_planner'): ('stage_planner.core.',),          # importer pkg, imported pkg
+         ('stage_planner', 'sim_bridge'): ('stage_planner.bringup.', 'stage_planner.demo.')}
 LAYER_RANK = {'core': 0, 'planners': 1, 'learning': 2, 'registry': 3, 'runtime': 4, 'ros': 5, 'bringup': 6,
               'cli': 7, 'demo': 7}
 ROS_ALLOWED = ('stage_planner.ros.', 'stage_planner.bringup.', 'stage_planner.demo.', 'topo_map.map_server_node',
@@ -94,7 +97,13 @@ def check(root: str) -> List[str]:
             if d not in files:
                 continue
             pm, pd = m.split('.')[0], d.split('.')[0]
-            if PKG_RANK[pd] > PKG_RANK[pm]:
+            if (pm, pd) == ('sim_bridge', 'stage_planner'):
+                if not d.startswith(CROSS[pm, pd]):
+                    bad.append(f'{m} imports {d}: sim_bridge may use only stage_planner.core')
+            elif (pm, pd) == ('stage_planner', 'sim_bridge'):
+                if not m.startswith(CROSS[pm, pd]):
+                    bad.append(f'{m} imports {d}: only stage_planner.bringup/demo host sim_bridge nodes')
+            elif PKG_RANK[pd] > PKG_RANK[pm]:
                 bad.append(f'{m} imports {d}: package {pm} must not depend on {pd}')
             if pm == pd == 'stage_planner' and layer(m) in LAYER_RANK and layer(d) in LAYER_RANK \
                     and LAYER_RANK[layer(d)] > LAYER_RANK[layer(m)]:
@@ -156,7 +165,10 @@ def test_contract_holds():
     ('ros2_ws/src/stage_planner/stage_planner/runtime/planner_core.py',
      'from stage_planner.learning.train import Trainer', 'only entry points'),
     ('ros2_ws/src/stage_msgs_py/stage_msgs_py/codec.py', 'import topo_map.loader', 'package stage_msgs_py'),
-    ('sim_bridge/sim_bridge/sim_core.py', 'import stage_planner.registry', 'reaches torch'),
+    ('sim_bridge/sim_bridge/sim_core.py', 'import stage_planner.registry', 'only stage_planner.core'),
+    ('sim_bridge/sim_bridge/sim_core.py', 'import stage_planner.core.evaluate\nimport torch', 'reaches torch'),
+    ('ros2_ws/src/stage_planner/stage_planner/runtime/planner_core.py', 'import sim_bridge.sim_core',
+     'only stage_planner.bringup/demo'),
 ])
 def test_contract_catches_a_forbidden_import(tmp_path, where, line, words):
     for rel in PKG_DIRS.values():

@@ -57,7 +57,7 @@ def test_num_robots_override_adds_robots():
 def test_policy_specs(tmp_path):
     topo = load_map_for(validate(PlannerConfig(robot='robot1')))
     assert load_policy_spec('baseline:optimistic', topo).name == 'optimistic'
-    with pytest.raises(ConfigError, match="unknown baseline 'nope'"):
+    with pytest.raises(ConfigError, match="unknown planner 'nope'"):
         load_policy_spec('baseline:nope', topo)
     junk = tmp_path / 'junk.pt'
     junk.write_bytes(b'not a checkpoint')

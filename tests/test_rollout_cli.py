@@ -16,13 +16,14 @@ import dataclasses
 import json
 import os
 
+import numpy as np
 import pytest
 
 from topo_map.loader import dump_map, load_map
 
 from stage_planner.cli import rollout as cli
-from stage_planner.core.env import Scenario
-from stage_planner.core.rollout import enumerate_cases, rollout_paths, run_cases
+from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
+from stage_planner.core.rollout import enumerate_cases, reset_cases, rollout_paths, run_cases
 from stage_planner.demo import lab_demo
 from stage_planner.registry import resolve
 
@@ -110,6 +111,38 @@ def test_prior_zero_target_is_allowed_with_weight_zero(capsys):
     assert any('prior 0' in n for n in out['notes'])
     rc, text, _ = run(BASE + ['--target', '3'], capsys)
     assert rc == 0 and 'n/a' in text and 'prior 0' in text
+
+
+def _per_episode_state(env):
+    """Every array of the env and its knowledge with a leading batch axis, by name."""
+    out = {}
+    for prefix, obj in (('env.', env), ('knowledge.', env.knowledge)):
+        for k, v in vars(obj).items():
+            if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == env.B:
+                out[prefix + k] = v
+    return out
+
+
+@pytest.mark.parametrize('name', ['simple_case', 'museum'])
+def test_reset_cases_state_equals_single_resets(name):
+    """Right after reset_cases, episode b's state is that of a B = 1 reset to case b (a new
+    truth-derived attribute of SearchEnv.reset that reset_cases misses fails here)."""
+    topo = load_map(name)
+    cases = enumerate_cases(topo)[:5]            # B = 5: no map dimension of these maps
+    env = SearchEnv(topo, EnvConfig(batch_size=len(cases), seed=1))
+    reset_cases(env, cases, seed=1)
+    batched = _per_episode_state(env)
+    assert {'env.truth', 'env.target', 'env.captured', 'knowledge.status', 'knowledge.belief'} <= set(batched)
+    assert [(b, e) for b, e, _ in env.reset_reveals] == sorted((b, e) for b, e, _ in env.reset_reveals)
+    for b, c in enumerate(cases):
+        one = SearchEnv(topo, EnvConfig(batch_size=1, seed=1))
+        one.reset(Scenario.from_ids(topo, passable=[e for e, ok in c.edges if ok],
+                                    blocked=[e for e, ok in c.edges if not ok], target=c.target, seed=1))
+        single = _per_episode_state(one)
+        assert set(single) == set(batched), (set(single) ^ set(batched))
+        for k, v in single.items():
+            assert np.array_equal(batched[k][b:b + 1], v), (name, b, k)
+        assert [(e, ok) for bb, e, ok in env.reset_reveals if bb == b] == [(e, ok) for _, e, ok in one.reset_reveals]
 
 
 def test_batched_cases_equal_single_env_episodes():

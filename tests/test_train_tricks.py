@@ -1,7 +1,6 @@
 """The trainer's named tricks: exploring starts, expected-capture
 (Rao-Blackwellised) rollouts, imitation -- each against a hand-worked or
 brute-force value, plus their config refusals."""
-import itertools
 
 import numpy as np
 import pytest
@@ -9,8 +8,7 @@ import torch
 
 from topo_map.loader import ScenarioOverrides, load_map
 from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
-from stage_planner.learning.learned_policy import obs_tensors
-from stage_planner.learning.models import build_models
+from stage_planner.learning.learned_policy import actor_args
 from stage_planner.learning.train import Trainer
 from stage_planner.learning.train_config import ConfigError, TrainConfig
 
@@ -68,10 +66,31 @@ def test_expected_capture_matches_sampled_mean(simple):
     assert rb == pytest.approx([3.6, 5.6])
 
 
-def test_expected_capture_refused_for_random_walk_target():
-    topo = load_map('office')
-    with pytest.raises(ValueError, match='stationary or matrix'):
-        SearchEnv(topo, EnvConfig(batch_size=2, expected_capture=True))
+@pytest.mark.parametrize('passable', [True, False])
+def test_expected_capture_exact_for_random_walk_target(passable):
+    """Random-walk target: the posterior is propagated on the TRUE graph, so the sum of alive
+    probabilities of a deterministic plan equals its sampled mean capture time (whatever the team
+    believes about unknown edges)."""
+    from topo_map.loader import map_from_dict, map_to_dict
+    from stage_planner.planners.baselines import OptimisticPlanner
+    d = map_to_dict(load_map('simple_case'))
+    d['scenario']['target_motion'] = {'model': 'random_walk'}
+    topo = map_from_dict(d, 'simple_rw')
+    edge = dict(passable=[(3, 16)]) if passable else dict(blocked=[(3, 16)])
+    pol, rng = OptimisticPlanner(), np.random.default_rng(0)
+    env = SearchEnv(topo, EnvConfig(batch_size=1, expected_capture=True))
+    obs = env.reset(Scenario.from_ids(topo, seed=0, **edge))
+    alive, total = 1.0, 0.0
+    while not env.done.all():
+        total += alive
+        obs, _, _, info = env.step(pol.act(obs, rng))
+        alive *= float(info['survival'][0])
+    sampled = SearchEnv(topo, EnvConfig(batch_size=20000, seed=1))
+    obs = sampled.reset(Scenario.from_ids(topo, seed=1, **edge))
+    while not sampled.done.all():
+        obs, _, _, _ = sampled.step(pol.act(obs, rng))
+    ct = sampled.capture_time.astype(float)
+    assert total == pytest.approx(ct.mean(), abs=4 * ct.std() / np.sqrt(len(ct)))
 
 
 def test_exploring_prefix_rows(simple):
@@ -192,3 +211,22 @@ def test_goal_exploration_walks_shortest_path(simple):
 
 def simple_A(obs):
     return obs.action_mask.shape[-1]
+
+
+def test_milp_imitation_learns_the_milp_demonstrations(simple):
+    """imitation='milp': the demonstration rows are the MILP's own greedy episodes (valid slots,
+    one row per live step), and imitation steps lower the cross-entropy on them."""
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=8, imitation='milp', imitation_demo_episodes=6,
+                      milp_horizon=4, imitation_steps=5, imitation_rows=64, critic_warmup=10)
+    tr = Trainer(cfg, simple)
+    d = tr.demo
+    R = len(d['teacher'])
+    assert R >= 6 and d['team_feat'].shape[0] == R and d['teacher'].shape == (R, simple.scenario.robots.__len__())
+    assert d['action_mask'].gather(-1, d['teacher'].unsqueeze(-1)).all()      # the teacher's moves are valid
+    with torch.no_grad():
+        before = tr._imitation_ce(torch.log_softmax(tr.actor(*actor_args(d)), -1), d)
+    for k in range(3):
+        tr.update(k)
+    with torch.no_grad():
+        after = tr._imitation_ce(torch.log_softmax(tr.actor(*actor_args(d)), -1), d)
+    assert after < before - 0.1, (before, after)

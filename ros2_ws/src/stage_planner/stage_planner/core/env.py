@@ -294,23 +294,29 @@ class EnvConfig:
     horizon: Optional[int] = None   # T; None = the map's scenario.horizon
     delta: float = 0.0              # STAGE Eq. 5 threshold for the distance-drop sets
     # Expected-capture mode (training only): the target is never caught; an episode runs until the
-    # belief has no mass left or t = T, and ``info['survival']`` gives P(not caught this step | not
-    # caught before). Needs a belief that is the exact posterior (stationary or matrix target).
+    # target's posterior has no mass left or t = T, and ``info['survival']`` gives P(not caught this
+    # step | not caught before). The posterior is propagated on the TRUE graph (the simulator knows
+    # it), so it is exact for every target motion, whatever the team knows.
     expected_capture: bool = False
 
 
 @dataclass
 class Scenario:
-    """Fix parts of an episode at reset (all B episodes get the same; dense indices).
+    """Fix parts of an episode at reset (dense indices).
 
-    edge_passable: edge row -> true status for some vulnerable edges (others are sampled).
-    target_start: the target's start node. robot_starts: [N] start nodes. seed: reseed the env rng.
+    edge_passable: edge row -> true status for some vulnerable edges, in every episode (others are
+    sampled). target_start: the target's start node in every episode. robot_starts: [N] start
+    nodes. seed: reseed the env rng. Per episode instead: ``episode_passable [B, E]`` bool true
+    status of every vulnerable edge (non-vulnerable entries ignored) and ``episode_targets [B]``
+    target start nodes. The rng draws are the same whichever parts are fixed.
     """
 
     edge_passable: Dict[int, bool] = dataclasses.field(default_factory=dict)
     target_start: Optional[int] = None
     robot_starts: Optional[Sequence[int]] = None
     seed: Optional[int] = None
+    episode_passable: Optional[np.ndarray] = None
+    episode_targets: Optional[Sequence[int]] = None
 
     @classmethod
     def from_ids(cls, topo: TopoMap, passable: Iterable[Tuple[int, int]] = (),
@@ -349,9 +355,6 @@ class SearchEnv:
             raise ValueError(f'EnvConfig.horizon must be None or an integer >= 1, got {config.horizon!r}')
         self.topo, self.config = topo, config
         self.static = MapStatic.from_topo(topo)
-        if config.expected_capture and self.static.motion == MOTION_RANDOM_WALK:
-            raise ValueError('EnvConfig.expected_capture needs a stationary or matrix target: the belief '
-                             'of a random-walk target uses the team\'s knowledge, not the true graph')
         if config.horizon is not None:
             self.static.T = int(config.horizon)
         self.B = config.batch_size
@@ -371,7 +374,11 @@ class SearchEnv:
         truth = ~s.vulnerable[None] | (rng.random((B, s.E)) < s.prior[None])
         for e, ok in sc.edge_passable.items():
             truth[:, e] = bool(ok)
-        if sc.target_start is not None:
+        if sc.episode_passable is not None:
+            truth = ~s.vulnerable[None] | np.asarray(sc.episode_passable, bool)
+        if sc.episode_targets is not None:
+            target = np.asarray(sc.episode_targets, np.int64)
+        elif sc.target_start is not None:
             target = np.full(B, int(sc.target_start), np.int64)
         else:
             cum = np.cumsum(s.target_prior)
@@ -385,6 +392,9 @@ class SearchEnv:
         self.done = self.captured.copy()
         self.capture_time = np.where(self.captured, 0, -1).astype(np.int64)
         self._cum_walk = self._true_walk_cdf() if s.motion == MOTION_RANDOM_WALK else None
+        # expected_capture: the exact posterior of the target given the true graph and no capture so far
+        self.true_status = np.where(truth, PASSABLE, BLOCKED).astype(k.status.dtype)    # [B, E]
+        self.true_belief = k.belief.copy() if self.config.expected_capture else None   # [B, n]
         return k.observation()
 
     def _check_scenario(self, sc: Scenario) -> None:
@@ -394,6 +404,12 @@ class SearchEnv:
                 raise ValueError(f'scenario: edge row {e!r} is not a vulnerable edge of map {s.map_name}')
         if sc.target_start is not None and not (0 <= int(sc.target_start) < s.n):
             raise ValueError(f'scenario: target_start {sc.target_start} out of range 0..{s.n - 1}')
+        if sc.episode_passable is not None and np.shape(sc.episode_passable) != (self.B, s.E):
+            raise ValueError(f'scenario: episode_passable must be [{self.B}, {s.E}], got {np.shape(sc.episode_passable)}')
+        if sc.episode_targets is not None:
+            tg = np.asarray(sc.episode_targets)
+            if tg.shape != (self.B,) or tg.min() < 0 or tg.max() >= s.n:
+                raise ValueError(f'scenario: episode_targets must be {self.B} node indices in 0..{s.n - 1}')
         if sc.robot_starts is not None:
             rs = np.asarray(sc.robot_starts)
             if rs.shape != (s.N,) or rs.min() < 0 or rs.max() >= s.n:
@@ -465,16 +481,20 @@ class SearchEnv:
         info = {}
         if self.config.expected_capture:
             # P(caught now | not before) = predicted posterior mass on the robots' new nodes
-            pred = k._predict(k.belief, k.status)
+            pred = k._predict(self.true_belief, self.true_status)
             hit = np.zeros((self.B, s.n), bool)
             np.put_along_axis(hit, new_pos, True, axis=1)
             info['survival'] = np.where(live, 1.0 - (pred * hit).sum(axis=1), 1.0)
+            post = np.where(hit, 0.0, pred)
+            tot = post.sum(axis=1, keepdims=True)
+            post = np.divide(post, tot, out=np.zeros_like(post), where=tot > 0)
+            self.true_belief = np.where(live[:, None], post, self.true_belief)
             cap[:] = False
         bi, ei = np.nonzero(k.reveal_candidates(live, new_pos))
         reveals = k.advance(new_pos, bi, ei, self.truth[bi, ei], live)   # same path as TeamKnowledge
         ended = live & (cap | (k.t >= s.T))
         if self.config.expected_capture:
-            ended |= live & (k.belief.sum(axis=1) <= 1e-12)              # nothing left to find
+            ended |= live & (self.true_belief.sum(axis=1) <= 1e-12)      # nothing left to find
         ct = np.where(ended, np.where(cap, k.t, s.T), -1).astype(np.int64)
         self.captured |= cap
         self.done |= ended

@@ -11,9 +11,11 @@
 Batched cases: :class:`~stage_planner.core.env.Scenario` gives all B episodes the same statuses and
 target, so :func:`reset_cases` resets the env to case 0 and then sets each episode's true edge
 statuses and target start, redoing the parts of ``SearchEnv.reset`` that depend on them (t = 0
-reveals, capture at t = 0, the true random-walk kernel). tests/test_rollout_cli.py checks that every
-batched case gives exactly the B = 1 ``env.reset(Scenario.from_ids(...))`` episode (stationary
-target), and that one case alone is that episode even for a moving target. A moving target's walk
+reveals, capture at t = 0, the true random-walk kernel, ...). tests/test_rollout_cli.py checks that
+right after :func:`reset_cases` every per-episode array of the env and its knowledge equals that of the
+B = 1 ``env.reset(Scenario.from_ids(...))`` of the same case (so a new truth-derived attribute of
+``SearchEnv.reset`` shows up there), that every batched case then plays exactly that episode
+(stationary target), and that one case alone is that episode even for a moving target. A moving target's walk
 is drawn from the env's one rng for the whole batch: each case shows one sample, which depends on
 ``seed`` and on the set of cases run together.
 """
@@ -25,9 +27,9 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from topo_map.map_model import MOTION_RANDOM_WALK, TopoMap, edge_key
+from topo_map.map_model import TopoMap, edge_key
 
-from stage_planner.core.env import EnvConfig, Knowledge, Scenario, SearchEnv
+from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
 from stage_planner.core.observation import Obs
 from stage_planner.core.policy import Policy
 
@@ -139,23 +141,8 @@ def reset_cases(env: SearchEnv, cases: Sequence[Case], seed: Optional[int] = Non
     for b, c in enumerate(cases):
         for (a, q), ok in c.edges:
             truth[b, pairs[tuple(sorted((topo.index(a), topo.index(q))))]] = ok
-    # a normal reset to case 0 (so with one case the env and its rng are exactly those of
-    # env.reset(Scenario.from_ids(...))), then each episode's own statuses and target
-    vuln = np.flatnonzero(s.vulnerable)
-    env.reset(Scenario(edge_passable={int(e): bool(truth[0, e]) for e in vuln},
-                       target_start=topo.index(cases[0].target), seed=seed))
-    # what SearchEnv.reset derives from the true statuses and the target start
-    env.truth = truth
-    env.target = np.asarray([topo.index(c.target) for c in cases], np.int64)
-    env.knowledge = k = Knowledge(s, np.broadcast_to(s.robot_starts, (env.B, s.N)), env.config.delta)
-    bi, ei = np.nonzero(k.reveal_candidates())
-    env.reset_reveals = k.apply_reveals(bi, ei, truth[bi, ei])
-    k.observe_start()
-    env.captured = (k.positions == env.target[:, None]).any(axis=1)
-    env.done = env.captured.copy()
-    env.capture_time = np.where(env.captured, 0, -1).astype(np.int64)
-    env._cum_walk = env._true_walk_cdf() if s.motion == MOTION_RANDOM_WALK else None
-    return k.observation()
+    return env.reset(Scenario(episode_passable=truth, seed=seed,
+                              episode_targets=[topo.index(c.target) for c in cases]))
 
 
 def run_cases(topo: TopoMap, policy: Policy, cases: Sequence[Case], seed: int = 0, greedy: bool = True,

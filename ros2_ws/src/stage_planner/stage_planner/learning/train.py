@@ -27,7 +27,6 @@ card), FILE.curve.csv and FILE.curve.png (greedy mean capture time vs updates/ep
 from __future__ import annotations
 
 import copy
-import math
 import sys
 import time
 from typing import Dict, List, Optional
@@ -38,13 +37,13 @@ from torch import nn
 
 from stage_planner.core.env import EnvConfig, SearchEnv
 from stage_planner.core.evaluate import evaluate
-from stage_planner.core.observation import MapStatic
 from stage_planner.learning.actor import masked_entropy
 from stage_planner.learning.critic import counterfactual_baseline
 from stage_planner.learning.learned_policy import LearnedPolicy, actor_args, blind_observation, obs_tensors
 from stage_planner.learning.models import build_models
 from stage_planner.learning.train_config import TrainConfig
 from stage_planner.planners.baselines import BASELINES
+from stage_planner.planners.milp_planner import MilpConfig, MilpPlanner
 
 
 def _param_groups(module: nn.Module, lr_head: float, lr_enc: float):
@@ -93,11 +92,32 @@ class Trainer:
         self.np_rng = np.random.default_rng(cfg.seed + 2)
         self.info_bits = binary_entropy_bits(self.static.prior)          # [E]
         self.episodes_done = 0
-        self.teacher = None
-        if cfg.imitation is not None:
+        # imitation: a rule-based teacher labels every state the actor's rollouts visit (DAgger);
+        # the MILP is too slow for that, so it labels the states of its own greedy rollouts instead
+        self.teacher, self.demo = None, None
+        if cfg.imitation == 'milp':
+            self.demo = self.demonstrations(MilpPlanner(topo, MilpConfig(horizon=cfg.milp_horizon,
+                                                                         time_limit=cfg.milp_time_limit)))
+        elif cfg.imitation is not None:
             self.teacher = BASELINES[cfg.imitation]()
 
     # ---- rollout --------------------------------------------------------
+    @torch.no_grad()
+    def demonstrations(self, teacher) -> Dict[str, torch.Tensor]:
+        """Rows ``[R, ...]`` of ``teacher``'s own greedy episodes (``imitation_demo_episodes``, real
+        captures): the actor's input tensors plus ``teacher [R, N]``, the teacher's action slots."""
+        cfg = self.cfg
+        env = SearchEnv(self.topo, EnvConfig(batch_size=cfg.imitation_demo_episodes, seed=cfg.seed + 3))
+        obs, rows = env.reset(), []
+        while not env.done.all():
+            live = torch.from_numpy(np.flatnonzero(~env.done))
+            a = teacher.act(obs)
+            ot = obs_tensors(self._view(obs), cfg.team_distance)
+            ot['teacher'] = torch.from_numpy(a)
+            rows.append({k: v[live] for k, v in ot.items()})
+            obs, _, _, _ = env.step(a)
+        return {k: torch.cat([r[k] for r in rows]) for k in rows[0]}
+
     def _view(self, obs):
         return blind_observation(self.static, obs) if self.cfg.structure_blind else obs
 
@@ -292,18 +312,24 @@ class Trainer:
         a_loss = actor_loss(logp, f['actions'], adv, beta, w) \
             * float(k >= cfg.critic_warmup)
         if bc > 0:
-            ce = self._imitation_ce(logp, f)
+            ce = self._imitation_ce(logp, f) if self.demo is None else self._imitation_ce(*self._demo_batch())
             a_loss = a_loss + bc * ce
-            stats['imitation_ce'] = float(ce.detach())   # on the whole batch, before this update's steps
+            stats['imitation_ce'] = float(ce.detach())   # before this update's steps
         self._actor_step(a_loss)
         for _ in range(cfg.imitation_steps if bc > 0 else 0):   # supervised steps: the batch can be reused
-            rows = torch.randperm(len(f['teacher']), generator=self.gen)[:cfg.imitation_rows]
-            mb = {kk: v[rows] for kk, v in f.items()}
-            self._actor_step(bc * self._imitation_ce(torch.log_softmax(self.actor(*actor_args(mb)), -1), mb))
+            self._actor_step(bc * self._imitation_ce(*self._demo_batch(f)))
         with torch.no_grad():
             ent = masked_entropy(logp, f['action_mask']).mean()
         stats.update(actor_loss=float(a_loss.detach()), beta=beta, entropy=float(ent))
         return stats
+
+    def _demo_batch(self, f=None):
+        """``(logp [R, N, A], rows)`` of ``imitation_rows`` random rows of the demonstrations (or of
+        the rollout rows ``f`` when the teacher labelled the actor's own states)."""
+        src = self.demo if self.demo is not None else f
+        rows = torch.randperm(len(src['teacher']), generator=self.gen)[:self.cfg.imitation_rows]
+        mb = {kk: v[rows] for kk, v in src.items()}
+        return torch.log_softmax(self.actor(*actor_args(mb)), -1), mb
 
     def _imitation_ce(self, logp: torch.Tensor, f) -> torch.Tensor:
         """Mean cross-entropy of the teacher's actions under ``logp [R, N, A]`` (``imitation``)."""

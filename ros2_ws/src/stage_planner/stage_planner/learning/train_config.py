@@ -67,8 +67,12 @@ class TrainConfig:
     explore_max_steps: int = 6        # such a prefix lasts 1..explore_max_steps steps (uniform); those steps are not learned from
     explore_learn_followers: bool = False  # 'goal' mode: the explorer's teammates (acting from the actor) ARE learned from during
                                       # the prefix, and the critic trains on every prefix step (what to do while a teammate detours)
-    imitation: Optional[str] = None   # teacher planner ('optimistic' | 'conservative', stage_planner.planners.baselines) whose action in every
-                                      # visited state the actor also learns by cross-entropy (DAgger-style; rollouts stay the actor's); None: off
+    imitation: Optional[str] = None   # teacher planner whose actions the actor also learns by cross-entropy; None: off.
+                                      # 'optimistic' | 'conservative' (stage_planner.planners.baselines): its action in every state the actor's
+                                      # rollouts visit (DAgger-style); 'milp': its actions in its own greedy episodes (too slow for every state)
+    imitation_demo_episodes: int = 256  # 'milp': greedy teacher episodes whose states make the demonstration set
+    milp_horizon: int = 8             # 'milp' teacher: planning steps per solve (MilpConfig.horizon)
+    milp_time_limit: float = 1.0      # 'milp' teacher: seconds per HiGHS solve (MilpConfig.time_limit)
     imitation_weight: float = 1.0     # weight of that cross-entropy at update 0 (it then decays linearly)
     imitation_updates: int = 20       # updates over which the imitation weight decays linearly to 0 (a count, not a fraction:
                                       # a max_minutes budget then still gets the whole imitation phase)
@@ -149,8 +153,10 @@ class TrainConfig:
             (0.0 < self.target_tau <= 1.0, 'target_tau must be in (0, 1]'),
             (0.0 <= self.explore_frac <= 1.0, 'explore_frac must be in [0, 1]'),
             (self.explore_max_steps >= 1, 'explore_max_steps must be >= 1'),
-            (self.imitation in (None, 'optimistic', 'conservative'),
-             "imitation must be 'optimistic', 'conservative' or null"),
+            (self.imitation in (None, 'optimistic', 'conservative', 'milp'),
+             "imitation must be 'optimistic', 'conservative', 'milp' or null"),
+            (self.imitation_demo_episodes >= 1 and self.milp_horizon >= 1 and self.milp_time_limit > 0,
+             'imitation_demo_episodes and milp_horizon must be >= 1, milp_time_limit > 0'),
             (self.imitation_weight >= 0.0, 'imitation_weight must be >= 0'),
             (self.imitation_steps >= 0, 'imitation_steps must be >= 0'),
             (self.imitation_updates >= 1 and self.imitation_rows >= 1, 'imitation_updates and imitation_rows must be >= 1'),

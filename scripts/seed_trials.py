@@ -1,0 +1,98 @@
+"""Train one config on several seeds and tabulate the model cards against the exact optimum and
+the shipped planners (all by the one evaluator, so the numbers are comparable).
+
+    python scripts/seed_trials.py --config FILE.yaml --map MAP [--passable-prob P] [--num-robots N]
+        [--horizon T] --seeds 0 1 2 3 4 --out results/learner_trials/NAME [--jobs 2]
+
+Resumable: a seed whose ``<out>/s<seed>.pt`` and card exist is not trained again. Writes
+``<out>/README.md``: per seed the card's mean +- ci95 (its ``stage-eval`` command), the training
+wall time and updates, and the gap to the exact optimum where the map allows one.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+
+from stage_planner.core.machine import describe
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+WITHIN = 0.02   # "at the optimum": within 2 %
+
+
+def overrides(a) -> list:
+    out = []
+    for flag, v in (('--passable-prob', a.passable_prob), ('--num-robots', a.num_robots), ('--horizon', a.horizon)):
+        if v is not None:
+            out += [flag, str(v)]
+    return out
+
+
+def train_seed(a, seed: int) -> str:
+    pt = os.path.join(a.out, f's{seed}.pt')
+    if os.path.isfile(pt) and os.path.isfile(pt[:-3] + '.json'):
+        return f'seed {seed}: done already'
+    cmd = [sys.executable, '-m', 'stage_planner.cli.train', '--config', a.config, '--map', a.map, *overrides(a),
+           '--seed', str(seed), '--no-progress', '--out', pt]
+    with open(pt[:-3] + '.log', 'w') as log:
+        rc = subprocess.call(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    return f'seed {seed}: exit {rc}'
+
+
+def table(a) -> str:
+    rows, opt = [], None
+    for seed in a.seeds:
+        p = os.path.join(a.out, f's{seed}.json')
+        if not os.path.isfile(p):
+            continue
+        c = json.load(open(p))
+        ev = c['eval']
+        opt = ev.get('exact_optimum') if ev.get('exact_optimum') is not None else opt
+        rows.append((seed, ev, c.get('wall_time_s'), c.get('updates_run')))
+    lines = [f'# Seed trials: `{os.path.relpath(a.config, REPO)}` on {a.map} {" ".join(overrides(a))}', '',
+             f'Produced by `python scripts/seed_trials.py --config {os.path.relpath(a.config, REPO)} --map {a.map} '
+             f'{" ".join(overrides(a))} --seeds {" ".join(map(str, a.seeds))} --out {os.path.relpath(a.out, REPO)}` '
+             f'on {describe()}.', '']
+    if opt is not None:
+        lines.append(f'Exact optimum (`stage-exact`): {opt:.3f}.')
+        lines.append('')
+    lines += ['| seed | mean capture time | ci95 | vs optimum | training wall (s) | updates | reproduce |',
+              '| --- | --- | --- | --- | --- | --- | --- |']
+    near = 0
+    for seed, ev, wall, upd in rows:
+        gap = '' if opt is None else f'{100 * (ev["mean_capture_time"] / opt - 1):+.1f} %'
+        near += opt is not None and ev['mean_capture_time'] <= opt * (1 + WITHIN)
+        lines.append(f'| {seed} | {ev["mean_capture_time"]:.3f} | {ev["ci95"]:.3f} | {gap} | '
+                     f'{wall:.0f} | {upd} | `{ev["command"]}` |')
+    if opt is not None:
+        lines += ['', f'Seeds within {WITHIN:.0%} of the optimum: **{near} of {len(rows)}**.']
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--config', required=True)
+    ap.add_argument('--map', required=True)
+    ap.add_argument('--passable-prob', type=float)
+    ap.add_argument('--num-robots', type=int)
+    ap.add_argument('--horizon', type=int)
+    ap.add_argument('--seeds', type=int, nargs='+', required=True)
+    ap.add_argument('--jobs', type=int, default=1, help='trainings at a time (each uses one torch thread)')
+    ap.add_argument('--out', required=True)
+    a = ap.parse_args(argv)
+    a.config, a.out = os.path.abspath(a.config), os.path.abspath(a.out)
+    os.makedirs(a.out, exist_ok=True)
+    with ThreadPoolExecutor(max(1, a.jobs)) as pool:
+        for msg in pool.map(lambda s: train_seed(a, s), a.seeds):
+            print(msg, flush=True)
+    with open(os.path.join(a.out, 'README.md'), 'w') as f:
+        f.write(table(a))
+    print(table(a))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
