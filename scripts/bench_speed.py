@@ -11,12 +11,20 @@
     and 2,000 nodes (:func:`synthetic_map`): observation building (``TeamKnowledge.observation``, the
     planner node's path), actor forward (``LearnedPolicy.act`` on a prebuilt observation) and both
     together; median and p99 over ``--reps`` (>= 50) calls. Target: median <= 50 ms at 2,000 nodes.
+(d) the speed targets of issue 13 (``--only targets``): one whole training update (rollout of 64
+    episodes + critic + actor steps, 1 torch thread, the first update untimed) on simple_case with
+    ``train_simple_case.yaml`` and on office (N = 2) with ``bench_train.yaml``, and the wall time of
+    the 10,000-episode command ``stage-eval --policy policies/simple_case/p05.pt --passable-prob 0.5
+    --map simple_case --episodes 10000`` (a fresh process: imports included), as given and with
+    ``OMP_NUM_THREADS=1``. ``--label before`` stores the numbers as the reference (run it with the
+    previous code on ``PYTHONPATH``); the report shows the two side by side.
 (c) sim_bridge real-time factor with 5 robots: the pure ``sim_bridge.sim_core.SimCore`` driven
     in-process by the optimistic planner through ``TeamKnowledge`` (goals -> ``advance(dt)`` at the
     sim node's odometry rate -> ``RobotState`` -> team step), i.e. simulated seconds per wall second of
     the core + planner compute, WITHOUT DDS (the ROS sim_node over DDS: scripts/bench_sim_rtf.py).
 
     nice -n 10 python scripts/bench_speed.py [--out results] [--reps 50] [--batch 256] [--quick]
+    python scripts/bench_speed.py --only targets [--label before|after] [--target-updates 5]
 """
 from __future__ import annotations
 
@@ -25,6 +33,7 @@ import glob
 import json
 import os
 import shlex
+import subprocess
 import sys
 import time
 from typing import Dict, List
@@ -156,14 +165,53 @@ def trainer_throughput(map_name: str, updates: int, config: str = '', batch: int
     topo = load_map(map_name)
     tr = Trainer(cfg, topo)
     tr.update(0)
-    steps, t0 = 0, time.perf_counter()
+    steps, t0, each = 0, time.perf_counter(), []
     for k in range(1, updates + 1):
+        ts = time.perf_counter()
         steps += tr.update(k)['env_steps']
+        each.append(time.perf_counter() - ts)
     wall = time.perf_counter() - t0
     return {'map': map_name, 'n': topo.num_nodes, 'robots': len(topo.scenario.robots), 'batch': cfg.batch_episodes,
             'what': f'training updates ({os.path.basename(config) or "default TrainConfig"})', 'updates': updates,
             'env_steps': steps, 'wall_s': wall, 'steps_per_s': steps / wall, 's_per_update': wall / updates,
+            'median_s_per_update': float(np.median(each)), 's_per_update_each': each,
             'torch_threads': torch.get_num_threads()}
+
+
+EVAL_TARGET = ['stage-eval', '--policy', 'policies/simple_case/p05.pt', '--passable-prob', '0.5', '--map',
+               'simple_case', '--episodes', '10000']
+TARGETS = {'train_simple_case': 0.25, 'train_office': 1.2, 'eval_simple_case_10k': 4.0}   # seconds, issue 13
+
+
+def eval_command_time(omp_threads: str = '') -> dict:
+    """Wall time of ``EVAL_TARGET`` (``--json`` added) in a fresh process, and what it printed."""
+    env = dict(os.environ)
+    if omp_threads:
+        env['OMP_NUM_THREADS'] = omp_threads
+    t0 = time.perf_counter()
+    r = subprocess.run(EVAL_TARGET + ['--json'], cwd=REPO, env=env, capture_output=True, text=True, timeout=3600)
+    wall = time.perf_counter() - t0
+    if r.returncode:
+        raise RuntimeError(f'{" ".join(EVAL_TARGET)} failed: {r.stderr.strip()[-300:]}')
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    return {'command': ('OMP_NUM_THREADS=' + omp_threads + ' ' if omp_threads else '') + ' '.join(EVAL_TARGET),
+            'wall_s': wall, 'evaluator_s': out['seconds'], 'mean_capture_time': out['mean_capture_time']}
+
+
+def speed_targets(updates: int) -> dict:
+    """The three numbers of issue 13: s per training update (simple_case, office N = 2) and the wall
+    time of the 10,000-episode simple-case evaluation command (as given / with 1 OpenMP thread)."""
+    import stage_planner
+    cfg_dir = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'config')
+    out = {'package': os.path.dirname(os.path.abspath(stage_planner.__file__)), 'machine': machine()}
+    for m, yml in (('simple_case', 'train_simple_case.yaml'), ('office', 'bench_train.yaml')):
+        r = trainer_throughput(m, updates, os.path.join(cfg_dir, yml))
+        print(f'target train {m}: {r["s_per_update"]:.3f} s/update', file=sys.stderr, flush=True)
+        out[f'train_{m}'] = r
+    for key, thr in (('eval_simple_case_10k', ''), ('eval_simple_case_10k_1thread', '1')):
+        out[key] = eval_command_time(thr)
+        print(f'target {key}: {out[key]["wall_s"]:.2f} s', file=sys.stderr, flush=True)
+    return out
 
 
 def time_to_quality(cards_glob: str) -> List[dict]:
@@ -318,17 +366,27 @@ def write_md(res: dict, path: str) -> None:
          f'{res["machine"]["python"]}, torch {res["machine"]["torch"]}; load average at start '
          f'{res["machine"]["loadavg"]} (the machine was shared with other work: absolute numbers '
          f'are pessimistic)', '', '## (a) Training throughput (env steps/s = episodes x moves per second)', '',
-         '| map | n | N | B | what | env steps/s | env s | policy s |', '|---|---|---|---|---|---|---|---|']
+         '| map | n | N | B | what | env steps/s | env s | policy s |'
+         + (' previous env steps/s |' if (res.get('previous') or {}).get('throughput') else ''),
+         '|---|---|---|---|---|---|---|---|' + ('---|' if (res.get('previous') or {}).get('throughput') else '')]
+    prev_tp = {(r['map'], r['with_actor']): r for r in (res.get('previous') or {}).get('throughput') or []}
     for r in res['throughput']:
+        p = prev_tp.get((r['map'], r['with_actor']))
         L.append(f'| {r["map"]} | {r["n"]} | {r["robots"]} | {r["batch"]} | '
                  f'{"env + obs + actor forward" if r["with_actor"] else "env alone, random actions"} | '
-                 f'{r["steps_per_s"]:.0f} | {r["env_s"]:.2f} | {r["policy_s"]:.2f} |')
+                 f'{r["steps_per_s"]:.0f} | {r["env_s"]:.2f} | {r["policy_s"]:.2f} |'
+                 + (f' {p["steps_per_s"]:.0f} |' if p else (' - |' if prev_tp else '')))
     if res.get('trainer'):
-        L += ['', 'Whole training updates (rollout + critic + actor steps, `Trainer.update`, 1 torch thread):', '',
-              '| map | n | N | B | config | updates timed | env steps/s | s / update |', '|---|---|---|---|---|---|---|---|']
+        prev = {r['map']: r for r in (res.get('previous') or {}).get('trainer') or []}
+        L += ['', 'Whole training updates (rollout + critic + actor steps, `Trainer.update`, 1 torch thread)'
+              + ('; "previous": the run this one replaced' if prev else '') + ':', '',
+              '| map | n | N | B | config | updates timed | env steps/s | s / update |'
+              + (' previous s / update |' if prev else ''), '|---|---|---|---|---|---|---|---|' + ('---|' if prev else '')]
         for r in res['trainer']:
+            p = prev.get(r['map'])
             L.append(f'| {r["map"]} | {r["n"]} | {r["robots"]} | {r["batch"]} | {r["what"]} | {r["updates"]} | '
-                     f'{r["steps_per_s"]:.0f} | {r["s_per_update"]:.2f} |')
+                     f'{r["steps_per_s"]:.0f} | {r["s_per_update"]:.2f} |' + (f' {p["s_per_update"]:.2f} |' if prev and p
+                                                                          else (' - |' if prev else '')))
     L += ['', 'Time to quality on simple_case and office (N = 2): first point of the greedy training curve (model '
           'cards under policies/, and with `--train-minutes` a run trained by this script, card in a temp dir, '
           'curve in speed.json) within 25 / 10 / 5% of the exact optimum (simple_case) or of the best point on '
@@ -364,6 +422,7 @@ def write_md(res: dict, path: str) -> None:
         L += ['', f'Target (median <= 50 ms at 2,000 nodes, observation + actor): '
               f'**{"met" if ok else "NOT met"}** ('
               + ', '.join(f'{r["threads"]} thread(s): {r["total"]["median_ms"]:.1f} ms' for r in big) + ').']
+    L += targets_md(res.get('targets') or {})
     L += ['', '## (c) sim_bridge real-time factor, 5 robots', '']
     s = res['sim']
     if s.get('measured'):
@@ -378,6 +437,39 @@ def write_md(res: dict, path: str) -> None:
         f.write('\n'.join(L) + '\n')
 
 
+def targets_md(t: dict) -> List[str]:
+    """Section (d): the issue-13 targets, the reference run ('before') beside the current one."""
+    if not t:
+        return []
+    runs = [k for k in ('before', 'after') if k in t]
+    L = ['', '## (d) Speed targets (issue 13)', '',
+         'Whole training update = rollout of 64 episodes + critic + actor steps, 1 torch thread, mean of '
+         f'{(t.get(runs[-1]) or {}).get("train_office", {}).get("updates", "?")} updates after an untimed one; '
+         'evaluation = the command in a fresh process (imports included), wall time.', '',
+         '| target | goal | ' + ' | '.join(runs) + ' |', '|---|---|' + '---|' * len(runs)]
+    rows = (('train_simple_case', 'simple_case update (train_simple_case.yaml)', 's_per_update'),
+            ('train_office', 'office N=2 update (bench_train.yaml)', 's_per_update'),
+            ('eval_simple_case_10k', '`' + ' '.join(EVAL_TARGET) + '`', 'wall_s'),
+            ('eval_simple_case_10k_1thread', 'the same with `OMP_NUM_THREADS=1`', 'wall_s'))
+    for key, what, field in rows:
+        goal = TARGETS.get(key, TARGETS['eval_simple_case_10k'])
+        vals = []
+        for r in runs:
+            v = (t[r].get(key) or {}).get(field)
+            vals.append('-' if v is None else f'{v:.2f} s' + (f' (median {t[r][key]["median_s_per_update"]:.2f})'
+                                                               if 'median_s_per_update' in t[r][key] else ''))
+        L.append(f'| {what} | <= {goal} s | ' + ' | '.join(vals) + ' |')
+    for r in runs:
+        m = t[r].get('machine') or {}
+        ev = t[r].get('eval_simple_case_10k') or {}
+        L.append('')
+        L.append(f'- {r}: package `{t[r].get("package")}`, load average at start {m.get("loadavg")}, mean capture '
+                 f'time of the evaluation {ev.get("mean_capture_time")}, evaluator seconds (as given / 1 thread) '
+                 f'{ev.get("evaluator_s", float("nan")):.2f} / '
+                 f'{(t[r].get("eval_simple_case_10k_1thread") or {}).get("evaluator_s", float("nan")):.2f}')
+    return L
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='bench_speed.py', description='Speed and scale benchmark.')
     ap.add_argument('--out', default=os.path.join(REPO, 'results'))
@@ -389,8 +481,12 @@ def main(argv=None) -> int:
     ap.add_argument('--cards', default=os.path.join(REPO, 'policies', '**', '*.json'), help='glob for model cards')
     ap.add_argument('--train-minutes', type=float, default=0.0,
                     help='also train STAGE on simple_case this long and measure time-to-quality (0: read cards)')
-    ap.add_argument('--only', nargs='+', choices=['throughput', 'latency', 'sim'],
-                    help='run only these parts (the others are kept from an existing speed.json)')
+    ap.add_argument('--only', nargs='+', choices=['throughput', 'latency', 'sim', 'targets'],
+                    help='run only these parts (the others are kept from an existing speed.json); '
+                         'targets (the issue-13 numbers) only runs when named')
+    ap.add_argument('--label', choices=['before', 'after'], default='after',
+                    help='targets: store the numbers as the reference (before) or the current run (after)')
+    ap.add_argument('--target-updates', type=int, default=5, help='targets: training updates timed per map')
     ap.add_argument('--quick', action='store_true', help='tiny run (tests): B=16, 5 steps, sizes 17 70, 5 reps')
     ap.error = lambda msg: (_ for _ in ()).throw(UsageError(msg))
     try:
@@ -401,6 +497,8 @@ def main(argv=None) -> int:
             raise UsageError(f'--reps must be >= 50 for a p99, got {a.reps}')
         if a.train_minutes < 0:
             raise UsageError(f'--train-minutes must be >= 0, got {a.train_minutes}')
+        if a.target_updates < 1:
+            raise UsageError(f'--target-updates must be >= 1, got {a.target_updates}')
         if a.batch < 1 or a.steps < 1 or a.reps < 1 or any(n < 4 for n in a.sizes) or any(t < 1 for t in a.threads):
             raise UsageError('--batch, --steps, --reps, --threads must be >= 1 and --sizes >= 4')
         if not os.path.isdir(a.out):
@@ -416,9 +514,12 @@ def main(argv=None) -> int:
     if a.only and os.path.isfile(old_json):
         with open(old_json) as f:
             prev = json.load(f)
-        for k in ('throughput', 'trainer', 'time_to_quality', 'latency', 'sim'):
+        for k in ('throughput', 'trainer', 'time_to_quality', 'latency', 'sim', 'targets', 'previous'):
             if k in prev:
                 res[k] = prev[k]
+        for k in ('throughput', 'trainer'):     # re-measured parts keep the replaced numbers beside them
+            if 'throughput' in parts and k in prev:
+                res.setdefault('previous', {})[k] = prev[k]
         res['command'] = prev.get('command', '') + ' ; then ' + command
         res['machine_previous_parts'] = prev.get('machine')
     torch.set_num_threads(1)
@@ -450,6 +551,8 @@ def main(argv=None) -> int:
                       flush=True)
                 res['latency'].append(r)
         torch.set_num_threads(1)
+    if 'targets' in parts:
+        res.setdefault('targets', {})[a.label] = speed_targets(a.target_updates)
     if 'sim' in parts:
         res['sim'] = sim_rtf(episodes=1 if a.quick else 3)
         print(f'sim: {res["sim"].get("real_time_factor", res["sim"].get("reason"))}', file=sys.stderr)

@@ -3,6 +3,8 @@
 
     python scripts/recard_policies.py [FILE.pt ...]          # default: every policies/*/*.pt
     python scripts/recard_policies.py --check [FILE.pt ...]  # run each card's command, compare exactly
+    python scripts/recard_policies.py --table                # results/policy_cards.md from the cards
+    python scripts/recard_policies.py --command-only FILE.pt # benchmark cards: add the command, keep the number
 
 Evaluation per card: benchmark policies (``trained_by: scripts/run_benchmarks.py``) keep the
 benchmark's shared episode list (seed 7, batch 50, 1,000 episodes); every other policy gets
@@ -22,7 +24,7 @@ import sys
 from topo_map.loader import load_map, overrides_from_args
 
 from stage_planner.cli import eval as eval_cli
-from stage_planner.core.evaluate import eval_record, evaluate
+from stage_planner.core.evaluate import eval_command, eval_record, evaluate
 from stage_planner.learning.checkpoint import card_path, read_card
 from stage_planner.registry import resolve
 
@@ -71,6 +73,22 @@ def recard(pt: str) -> dict:
     return {'policy': rel, 'old': old, 'new': r.mean_capture_time, 'command': card['eval']['command']}
 
 
+def add_command(pt: str) -> dict:
+    """A benchmark card's number already comes from this evaluator (the benchmark's shared episode
+    list, seed 7, batch 50): store the command that reproduces it without evaluating again."""
+    card = read_card(pt)
+    ev = card.get('eval') or {}
+    if card.get('trained_by') != 'scripts/run_benchmarks.py' or ev.get('seed') != BENCH['seed']:
+        raise SystemExit(f'{pt}: --command-only is for benchmark cards (seed {BENCH["seed"]}) only')
+    rel = os.path.relpath(os.path.abspath(pt), REPO)
+    ev.update(batch=BENCH['batch'], evaluator='stage_planner.core.evaluate.evaluate',
+              command=eval_command(map_argv(card), ['--policy', rel], ev['episodes'], ev['seed'], BENCH['batch']))
+    card['eval'] = ev
+    with open(card_path(pt), 'w') as f:
+        json.dump(card, f, indent=1, default=float)
+    return {'policy': rel, 'old': ev['mean_capture_time'], 'new': ev['mean_capture_time'], 'command': ev['command']}
+
+
 def check(pt: str) -> str:
     """'' when the card's command reproduces its mean exactly, else what differs."""
     card = read_card(pt)
@@ -88,12 +106,36 @@ def check(pt: str) -> str:
     return '' if got == want else f'{pt}: card says {want}, {cmd} gives {got}'
 
 
+def write_table(pts, path: str) -> None:
+    """``path``: every card's evaluation and the command that reproduces it (read from the cards)."""
+    lines = ['# Committed policies: their model-card evaluations', '',
+             'Written by `python scripts/recard_policies.py --table` from the model cards; each number is '
+             'reproduced exactly by the `stage-eval` command beside it (checked by '
+             '`python scripts/recard_policies.py --check`, and for two cards by tests/test_model_cards.py).', '',
+             '| policy | mean capture time | ci95 | episodes | exact optimum | reproduce |',
+             '| --- | --- | --- | --- | --- | --- |']
+    for pt in pts:
+        ev = read_card(pt).get('eval') or {}
+        if 'command' not in ev:
+            continue
+        opt = ev.get('exact_optimum')
+        lines.append(f'| {os.path.relpath(pt, REPO)} | {ev["mean_capture_time"]:.3f} | {ev["ci95"]:.3f} | '
+                     f'{ev["episodes"]} | {"" if opt is None else f"{opt:.3f}"} | `{ev["command"]}` |')
+    with open(path, 'w') as f:
+        f.write('\n'.join(lines) + '\n')
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('policies', nargs='*', help='checkpoints (default: every policies/*/*.pt)')
     ap.add_argument('--check', action='store_true', help='only run each card\'s command and compare')
+    ap.add_argument('--table', action='store_true', help='only write results/policy_cards.md from the cards')
+    ap.add_argument('--command-only', action='store_true', help='benchmark cards: add the command, keep the number')
     a = ap.parse_args(argv)
     pts = a.policies or sorted(glob.glob(os.path.join(REPO, 'policies', '*', '*.pt')))
+    if a.table:
+        write_table(pts, os.path.join(REPO, 'results', 'policy_cards.md'))
+        return 0
     bad = 0
     for pt in pts:
         if a.check:
@@ -101,7 +143,7 @@ def main(argv=None) -> int:
             bad += bool(msg)
             print(msg or f'{pt}: ok', flush=True)
         else:
-            row = recard(pt)
+            row = add_command(pt) if a.command_only else recard(pt)
             print(f'{row["policy"]}: {row["old"]} -> {row["new"]:.4f}   {row["command"]}', flush=True)
     return 1 if bad else 0
 

@@ -1,7 +1,7 @@
 """Train one config on several seeds and tabulate the model cards against the exact optimum and
 the shipped planners (all by the one evaluator, so the numbers are comparable).
 
-    python scripts/seed_trials.py --config FILE.yaml --map MAP [--passable-prob P] [--num-robots N]
+    python scripts/seed_trials.py [--config FILE.yaml] --map MAP [--passable-prob P] [--num-robots N]
         [--horizon T] --seeds 0 1 2 3 4 --out results/learner_trials/NAME [--jobs 2]
 
 Resumable: a seed whose ``<out>/s<seed>.pt`` and card exist is not trained again. Writes
@@ -17,6 +17,8 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 
+from stage_planner.cli.common import package_config
+from stage_planner.cli.train import DEFAULT_CONFIG
 from stage_planner.core.machine import describe
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -36,7 +38,7 @@ def train_seed(a, seed: int) -> str:
     if os.path.isfile(pt) and os.path.isfile(pt[:-3] + '.json'):
         return f'seed {seed}: done already'
     cmd = [sys.executable, '-m', 'stage_planner.cli.train', '--config', a.config, '--map', a.map, *overrides(a),
-           '--seed', str(seed), '--no-progress', '--out', pt]
+           '--seed', str(seed), '--no-progress', '--out', os.path.relpath(pt, REPO)]
     with open(pt[:-3] + '.log', 'w') as log:
         rc = subprocess.call(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
     return f'seed {seed}: exit {rc}'
@@ -74,7 +76,7 @@ def table(a) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--config', required=True)
+    ap.add_argument('--config', default=None, help='TrainConfig YAML (default: the recommended recipe)')
     ap.add_argument('--map', required=True)
     ap.add_argument('--passable-prob', type=float)
     ap.add_argument('--num-robots', type=int)
@@ -83,7 +85,7 @@ def main(argv=None) -> int:
     ap.add_argument('--jobs', type=int, default=1, help='trainings at a time (each uses one torch thread)')
     ap.add_argument('--out', required=True)
     a = ap.parse_args(argv)
-    a.config, a.out = os.path.abspath(a.config), os.path.abspath(a.out)
+    a.config, a.out = os.path.abspath(a.config or package_config(DEFAULT_CONFIG)), os.path.abspath(a.out)
     os.makedirs(a.out, exist_ok=True)
     with ThreadPoolExecutor(max(1, a.jobs)) as pool:
         for msg in pool.map(lambda s: train_seed(a, s), a.seeds):

@@ -15,6 +15,7 @@ def _run(*args, timeout=60):
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_quick_run_measures_an_rtf_from_the_sim_log(tmp_path, ros_env):
     r = _run('--quick', '--out', str(tmp_path), timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]

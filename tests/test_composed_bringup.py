@@ -42,6 +42,7 @@ def test_bad_arguments_one_line_exit_2_nothing_written(args, needle, tmp_path):
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_wall_timeout_exit_1_each_node_has_its_own_parameters(tmp_path, ros_env):
     out = str(tmp_path / 'out')
     p = subprocess.run(composed(['--scenario', SCN, '--time-scale', '0.5', '--timeout', '5', '--out', out]),

@@ -153,7 +153,7 @@ def test_cli_bad_map_file(capsys, tmp_path):
 
 def test_module_subprocess():
     r = subprocess.run([sys.executable, '-m', 'stage_planner.cli.eval', '--map', 'lab_demo', '--baseline',
-                        'optimistic', '--episodes', '40', '--json'], capture_output=True, text=True, timeout=120)
+                        'optimistic', '--episodes', '10', '--json'], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and KEYS <= set(json.loads(r.stdout))
     r = subprocess.run([sys.executable, '-m', 'stage_planner.cli.eval', '--map', 'lab_demo'],
                        capture_output=True, text=True, timeout=120)

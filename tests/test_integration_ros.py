@@ -108,7 +108,7 @@ def team_factory(tmp_path, ros_env):
 
 
 # ----------------------------------------------------------------------------- missions
-@pytest.mark.parametrize('scenario', ['passable', 'blocked'])
+@pytest.mark.parametrize('scenario', ['passable', pytest.param('blocked', marks=pytest.mark.slow)])
 def test_bringup_mission_equals_pure_env(tmp_path, ros_env, scenario):
     out = str(tmp_path / 'out')
     cfg = BringupConfig(policy=POLICY, scenario=SCN[scenario], time_scale=20.0, out_dir=out)
@@ -130,6 +130,7 @@ def test_bringup_mission_equals_pure_env(tmp_path, ros_env, scenario):
         assert [3, 16, 17] in ends
 
 
+@pytest.mark.slow
 def test_planner_killed_and_restarted_recovers(team_factory):
     team = team_factory(scenario=SCN['blocked'], time_scale=4.0, with_map_server=False,
                         planner_params=(('teammate_timeout_s', 30.0),))
@@ -156,6 +157,7 @@ def test_planner_killed_and_restarted_recovers(team_factory):
     assert seq == expected_sequence('blocked')
 
 
+@pytest.mark.slow
 def test_watchdog_reports_edge_the_sim_refuses(team_factory, tmp_path):
     # physically block the (non-vulnerable) edge robot2's policy drives second, wherever it goes
     path2 = [s[1] for s in expected_sequence('passable')]
@@ -235,6 +237,7 @@ def _spin(ex, ext):
         pass
 
 
+@pytest.mark.slow
 def test_bad_messages_rejected_and_change_nothing(team_factory):
     team = team_factory(scenario=SCN['blocked'], time_scale=3.0, with_map_server=False)
     assert team.wait_for(lambda: team.step() >= 4, 60)    # (3,16) revealed blocked at step 3
@@ -254,6 +257,7 @@ def test_bad_messages_rejected_and_change_nothing(team_factory):
     assert 'ignored odometry' in '\n'.join(team.log('robot1/stage_planner'))
 
 
+@pytest.mark.slow
 def test_bringup_wall_timeout_stops_everything(tmp_path, ros_env):
     """--timeout before the mission ends: exit 1, every child stopped by SIGINT (no SIGKILL needed)."""
     cfg = BringupConfig(policy='baseline:optimistic', scenario=SCN['blocked'], time_scale=0.2,
@@ -265,6 +269,7 @@ def test_bringup_wall_timeout_stops_everything(tmp_path, ros_env):
     assert time.monotonic() - t0 < 20
 
 
+@pytest.mark.slow
 def test_bringup_reused_out_dir_starts_a_new_mission(tmp_path, ros_env):
     out = str(tmp_path / 'out')
     cfg = BringupConfig(policy='baseline:optimistic', scenario=SCN['passable'], time_scale=20.0, out_dir=out,
@@ -278,6 +283,7 @@ def test_bringup_reused_out_dir_starts_a_new_mission(tmp_path, ros_env):
         assert sum(1 for r in recs if r.get('event') == 'end') == 1
 
 
+@pytest.mark.slow
 def test_office_four_robots_equals_pure_env(tmp_path, ros_env):
     """Team-size override through every node (map server, 4 planners, sim), statuses and target drawn
     from the priors with the seed."""
@@ -295,6 +301,7 @@ def test_office_four_robots_equals_pure_env(tmp_path, ros_env):
     assert seq == pure_rollout(topo, load_policy_spec('baseline:optimistic', topo), SimScenario(seed=3), 3)
 
 
+@pytest.mark.slow
 def test_real_time_reveal_by_arriving_robot_equals_pure_env(tmp_path, ros_env):
     """Time scale 1 (real time): robot2 reveals (3,16) on arriving at node 3, and the planners'
     probe_timeout_s (0.15 s) is shorter than the ~0.3 s the sim robot needs from the arrival radius to

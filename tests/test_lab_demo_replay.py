@@ -15,6 +15,7 @@ POLICY = os.path.join(ROOT, 'policies', 'lab_demo', 'seed0.pt')
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 def test_replay_one_policy_both_statuses_matches_pure_env(ros_env, tmp_path):
     cfg = lab_demo.ReplayConfig(policies=(POLICY,), out=str(tmp_path / 'out'), jobs=2, time_scale=40.0,
                                 timeout=90.0, domain_base=int(ros_env['ROS_DOMAIN_ID'])).validate()

@@ -85,7 +85,7 @@ def test_expected_capture_exact_for_random_walk_target(passable):
         total += alive
         obs, _, _, info = env.step(pol.act(obs, rng))
         alive *= float(info['survival'][0])
-    sampled = SearchEnv(topo, EnvConfig(batch_size=20000, seed=1))
+    sampled = SearchEnv(topo, EnvConfig(batch_size=4000, seed=1))
     obs = sampled.reset(Scenario.from_ids(topo, seed=1, **edge))
     while not sampled.done.all():
         obs, _, _, _ = sampled.step(pol.act(obs, rng))

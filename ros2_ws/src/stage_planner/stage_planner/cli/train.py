@@ -3,8 +3,8 @@
     stage-train --map MAP [--passable-prob P] [--num-robots N] [--horizon T] [--config FILE.yaml]
                 [--seed S] [--updates K] [--max-minutes M] --out FILE.pt
 
-Without ``--config`` the :class:`~stage_planner.learning.train_config.TrainConfig` defaults (the
-recommended recipe) are used. The model card's ``eval.command`` is the ``stage-eval`` command that
+Without ``--config`` the recommended recipe ``config/train_default.yaml`` is used (the
+:class:`~stage_planner.learning.train_config.TrainConfig` defaults are the paper's method alone). The model card's ``eval.command`` is the ``stage-eval`` command that
 reproduces its ``eval.mean_capture_time`` exactly.
 """
 from __future__ import annotations
@@ -17,12 +17,14 @@ from typing import List, Optional
 
 from topo_map.loader import MapError, ScenarioOverrides, add_override_args, load_map
 
+from stage_planner.cli.common import package_config
 from stage_planner.core.evaluate import DEFAULT_BATCH, eval_record, evaluate
 from stage_planner.learning.checkpoint import save_policy
 from stage_planner.learning.train import train
 from stage_planner.learning.train_config import ConfigError, TrainConfig
 from stage_planner.planners.exact import ExactError, ExactPlanner
 
+DEFAULT_CONFIG = 'train_default.yaml'
 EXACT_MAX_NODES = 40   # the exact DP is tried on small maps only (minutes on OFFICE/MUSEUM)
 
 
@@ -35,7 +37,8 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog='stage-train', description='Train a STAGE actor (and critic) on a map.')
     ap.add_argument('--map', help='shipped map name or YAML path (default: the config\'s, simple_case)')
-    ap.add_argument('--config', default=None, metavar='FILE.yaml', help='TrainConfig fields (default: the recipe)')
+    ap.add_argument('--config', default=None, metavar='FILE.yaml',
+                    help='TrainConfig fields (default: the recommended recipe, config/train_default.yaml)')
     ap.add_argument('--seed', type=int, default=None, help='seeds torch, the env and the evaluations')
     ap.add_argument('--ablation', default=None, help='none | no_bi_scale | no_long_range | no_counterfactual | '
                                                      'no_entropy | structure_blind')
@@ -49,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(args) -> TrainConfig:
-    cfg = TrainConfig.from_yaml(args.config) if args.config else TrainConfig()
+    cfg = TrainConfig.from_yaml(args.config or package_config(DEFAULT_CONFIG))
     if args.ablation is not None:
         cfg = TrainConfig.from_dict({'ablation': args.ablation}, cfg)
     cfg = cfg.apply_ablation() if cfg.ablation != 'none' else cfg

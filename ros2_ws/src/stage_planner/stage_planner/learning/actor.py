@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field
 import torch
 from torch import nn
 
-from stage_planner.learning.encoder import BiScaleEncoder, EncoderConfig, TimeEmbedding
+from stage_planner.learning.encoder import ELU, BiScaleEncoder, EncoderConfig, TimeEmbedding, gather_nodes
 
 
 @dataclass
@@ -48,11 +48,6 @@ class ActorConfig:
         return ActorConfig(**d)
 
 
-def gather_nodes(h: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """``h [G, n, H]``, ``idx [G, K]`` long -> ``[G, K, H]`` (h[g, idx[g, k]])."""
-    return torch.gather(h, 1, idx.unsqueeze(-1).expand(*idx.shape, h.shape[-1]))
-
-
 def masked_log_probs(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """log pi over slots; ``-inf`` at invalid slots, finite elsewhere (mask must have a True)."""
     return torch.log_softmax(logits.masked_fill(~mask, float('-inf')), dim=-1)
@@ -74,35 +69,37 @@ class Actor(nn.Module):
         H = cfg.encoder.hidden
         self.encoder = BiScaleEncoder(cfg.encoder)
         self.time = TimeEmbedding(cfg.time_dim, cfg.horizon)
-        self.head = nn.Sequential(nn.Linear(2 * H + cfg.time_dim + cfg.f_act, cfg.head_hidden), nn.ELU(),
-                                  nn.Linear(cfg.head_hidden, cfg.head_hidden), nn.ELU(),
+        self.head = nn.Sequential(nn.Linear(2 * H + cfg.time_dim + cfg.f_act, cfg.head_hidden), ELU(),
+                                  nn.Linear(cfg.head_hidden, cfg.head_hidden), ELU(),
                                   nn.Linear(cfg.head_hidden, 1))
 
     def node_inputs(self, team_feat: torch.Tensor, self_feat: torch.Tensor) -> torch.Tensor:
-        """``[B*N, n, F_TEAM + F_SELF + N]`` per-robot node features (robot-major within a batch)."""
+        """``[N*B, n, F_TEAM + F_SELF + N]`` per-robot node features, robot-major: row ``i * B + b`` is
+        robot i of episode b (so the robots' graphs are N tiled copies of the episode batch)."""
         B, N, n, _ = self_feat.shape
         ids = torch.eye(N, dtype=team_feat.dtype, device=team_feat.device)   # [N, N]
-        x = torch.cat([team_feat.unsqueeze(1).expand(B, N, n, team_feat.shape[-1]),
-                       self_feat,
-                       ids.view(1, N, 1, N).expand(B, N, n, N)], dim=-1)
-        return x.reshape(B * N, n, -1)
+        x = torch.cat([team_feat.unsqueeze(0).expand(N, B, n, team_feat.shape[-1]),
+                       self_feat.transpose(0, 1),
+                       ids.view(N, 1, 1, N).expand(N, B, n, N)], dim=-1)
+        return x.reshape(N * B, n, -1)
 
     def forward(self, team_feat, self_feat, adj, lr_adj, action_nodes, action_mask, positions, t, act_feat=None):
         """``act_feat [B, N, A, f_act]`` (only when ``cfg.f_act > 0``): per-action inputs of the head,
         :func:`stage_planner.learning.coordination.actor_features`."""
         B, N, n, _ = self_feat.shape
         A = action_nodes.shape[-1]
-        h = self.encoder(self.node_inputs(team_feat, self_feat), adj, lr_adj)   # [B*N, n, H]
-        own = gather_nodes(h, positions.reshape(B * N, 1))                      # [B*N, 1, H]
-        act = gather_nodes(h, action_nodes.reshape(B * N, A))                   # [B*N, A, H]
-        tau = self.time(t).repeat_interleave(N, dim=0).unsqueeze(1)             # [B*N, 1, D]
+        # the encoder is read at each robot's own node and its action nodes only
+        query = torch.cat([positions.t().reshape(N * B, 1), action_nodes.transpose(0, 1).reshape(N * B, A)], 1)
+        h = self.encoder(self.node_inputs(team_feat, self_feat), adj, lr_adj, query=query, tiled=True)
+        own, act = h[:, :1], h[:, 1:]                                           # [N*B, 1, H], [N*B, A, H]
+        tau = self.time(t).repeat(N, 1).unsqueeze(1)                            # [N*B, 1, D]
         parts = [own.expand(-1, A, -1), act, tau.expand(-1, A, -1)]
         if self.cfg.f_act:
             if act_feat is None:
                 raise ValueError(f'this actor needs act_feat [B, N, A, {self.cfg.f_act}]')
-            parts.append(act_feat.reshape(B * N, A, self.cfg.f_act).to(h.dtype))
+            parts.append(act_feat.transpose(0, 1).reshape(N * B, A, self.cfg.f_act).to(h.dtype))
         z = torch.cat(parts, dim=-1)
-        logits = self.head(z).squeeze(-1).view(B, N, A)
+        logits = self.head(z).squeeze(-1).view(N, B, A).transpose(0, 1)
         return logits.masked_fill(~action_mask, float('-inf'))
 
     def distribution(self, *args):

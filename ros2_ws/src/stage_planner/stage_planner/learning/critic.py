@@ -21,8 +21,7 @@ import torch
 from torch import nn
 
 from stage_planner.learning import coordination
-from stage_planner.learning.actor import gather_nodes
-from stage_planner.learning.encoder import BiScaleEncoder, EncoderConfig, TimeEmbedding
+from stage_planner.learning.encoder import ELU, BiScaleEncoder, EncoderConfig, TimeEmbedding
 
 
 @dataclass
@@ -55,16 +54,17 @@ class Critic(nn.Module):
         H, N = cfg.encoder.hidden, cfg.num_robots
         self.encoder = BiScaleEncoder(cfg.encoder)
         self.time = TimeEmbedding(cfg.time_dim, cfg.horizon)
-        self.f = nn.Sequential(nn.Linear(2 * N * H + cfg.time_dim + cfg.f_joint, cfg.head_hidden), nn.ELU(),
-                               nn.Linear(cfg.head_hidden, cfg.head_hidden), nn.ELU(),
+        self.f = nn.Sequential(nn.Linear(2 * N * H + cfg.time_dim + cfg.f_joint, cfg.head_hidden), ELU(),
+                               nn.Linear(cfg.head_hidden, cfg.head_hidden), ELU(),
                                nn.Linear(cfg.head_hidden, 1))
 
     def embed(self, team_feat, adj, lr_adj, positions, action_nodes, t):
         """-> ``(h_t [B, N, H], h_act [B, N, A, H], psi [B, D])``."""
         B, N, A = action_nodes.shape
-        h = self.encoder(team_feat, adj, lr_adj)                            # [B, n, H]
-        h_t = gather_nodes(h, positions)                                    # [B, N, H]
-        h_act = gather_nodes(h, action_nodes.reshape(B, N * A)).view(B, N, A, -1)
+        # the encoder is read at the robots' nodes and their action nodes only
+        h = self.encoder(team_feat, adj, lr_adj, query=torch.cat([positions, action_nodes.reshape(B, N * A)], 1))
+        h_t = h[:, :N]                                                      # [B, N, H]
+        h_act = h[:, N:].view(B, N, A, -1)
         return h_t, h_act, self.time(t)
 
     def _coord(self, coord, fn, *args):

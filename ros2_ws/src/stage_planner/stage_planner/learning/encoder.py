@@ -20,9 +20,11 @@ Flags (ablations of Table I):
 Shapes:
     x:      ``[B, n, F]`` node input features.
     adj:    ``[B_a, n, n]`` bool, ``adj[b, dst, src]``; ``B`` a multiple of ``B_a`` (graph b uses
-            adjacency ``b // (B // B_a)``, see :class:`stage_planner.learning.gat.GATLayer`).
+            adjacency ``b // (B // B_a)``, or ``b % B_a`` with ``tiled``, see
+            :class:`stage_planner.learning.gat.GATLayer`).
     lr_adj: ``[B_a, n + M, n + M]`` bool (ignored unless ``bi_scale and long_range``).
-    out:    ``[B, n, hidden]``.
+    query:  optional ``[B, K]`` long node indices (< n) per graph.
+    out:    ``[B, n, hidden]``, or ``[B, K, hidden]`` at the query nodes.
 """
 from __future__ import annotations
 
@@ -32,7 +34,42 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from stage_planner.learning.gat import GATLayer
+from stage_planner.learning.gat import GATLayer, cached_edge_index, row_index, tree_index
+
+
+class _ELU(torch.autograd.Function):
+    """ELU (alpha 1) as ``max(x, exp(min(x, 0)) - 1)``: ``e^x >= 1 + x``, so the max is x for x > 0 and
+    ``e^x - 1`` otherwise. torch's ELU evaluates expm1, which is not vectorised on CPU (~2.5x slower);
+    ``exp - 1`` differs from it by < 1e-7 (absolute) near 0."""
+
+    @staticmethod
+    def forward(ctx, x):
+        m = x.clamp(max=0.0)
+        y = torch.maximum(x, m.exp_().sub_(1.0), out=m)
+        ctx.save_for_backward(y)
+        return y
+
+    @staticmethod
+    def backward(ctx, g):
+        y, = ctx.saved_tensors
+        return torch.ops.aten.elu_backward(g, 1.0, 1.0, 1.0, True, y)
+
+
+def elu(x: torch.Tensor) -> torch.Tensor:
+    """ELU with alpha 1 (same values as ``F.elu`` up to float rounding), see :class:`_ELU`."""
+    return _ELU.apply(x)
+
+
+class ELU(nn.Module):
+    """``nn.ELU()`` computed by :func:`elu`."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return elu(x)
+
+
+def gather_nodes(h: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """``h [G, n, H]``, ``idx [G, K]`` long -> ``[G, K, H]`` (h[g, idx[g, k]])."""
+    return torch.gather(h, 1, idx.unsqueeze(-1).expand(*idx.shape, h.shape[-1]))
 
 
 @dataclass
@@ -58,15 +95,42 @@ class _GATStack(nn.Module):
         super().__init__()
         if hidden % heads:
             raise ValueError(f'hidden {hidden} not divisible by heads {heads}')
+        self.heads = heads
         self.layers = nn.ModuleList(GATLayer(hidden, hidden // heads, heads) for _ in range(layers))
 
-    def forward(self, h: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
-        n = adj.shape[-1]
-        # one edge-list extraction shared by all layers when they take the sparse path
-        edges = adj.nonzero(as_tuple=True) if self.layers and self.layers[0].auto_sparse(h.shape[0], n) else None
-        for layer in self.layers:
-            h = h + F.elu(layer(h, adj, edges=edges))
-        return h
+    def forward(self, h: torch.Tensor, adj: torch.Tensor, self_loops: bool = True, tiled: bool = False,
+                nodes: torch.Tensor | None = None) -> torch.Tensor:
+        """``h [B, n, hidden]`` -> ``[B, n, hidden]``, or ``[U, hidden]`` at ``nodes [U]`` (flat ids
+        ``b * n + v``). With ``nodes`` on the edge-list path the last two layers run only where they
+        are read: the last at ``nodes``, the one before at their in-neighbours (:func:`tree_index`)
+        when those are fewer than the batch's nodes. ``self_loops``: every node also attends to
+        itself (added here, ``adj`` is not copied). ``tiled``: graph b uses adjacency ``b % B_a``."""
+        L = len(self.layers)
+        B, n, Ba = h.shape[0], adj.shape[-1], adj.shape[0]
+        if not L or not self.layers[0].auto_sparse(B, n):
+            a = _with_self_loops(adj) if self_loops and L else adj
+            for layer in self.layers:
+                h = h + elu(layer(h, a, sparse=False, tiled=tiled))
+            return h if nodes is None else h.reshape(B * n, -1).index_select(0, nodes)
+        # one edge list for all layers, shared by every model that reads this adjacency tensor
+        # (cached_edge_index); with tiled copies it covers one copy only
+        edges = cached_edge_index(adj, 1 if tiled else B // Ba, self.heads, self_loops)
+        copies = B // edges.graphs
+        for layer in (self.layers if nodes is None else self.layers[:L - 2]):
+            h = h + elu(layer(h, adj, edges=edges))
+        if nodes is None:
+            return h
+        flat = h.reshape(B * n, -1)
+        if L >= 2:
+            tree = tree_index(edges, nodes, copies) if self_loops else None
+            if tree is not None and tree[0].numel() < 0.75 * B * n:
+                sources, first, second, own = tree
+                h1 = flat.index_select(0, sources) + elu(self.layers[-2].attend(flat.unsqueeze(0), first)[0])
+                out = self.layers[-1].attend(h1.unsqueeze(0), second)[0]
+                return h1.index_select(0, own) + elu(out)
+            flat = flat + elu(self.layers[-2](h, adj, edges=edges).reshape(B * n, -1))
+        out = self.layers[-1].attend(flat.unsqueeze(0), row_index(edges, nodes, copies))[0]
+        return flat.index_select(0, nodes) + elu(out)
 
 
 def _with_self_loops(adj: torch.Tensor) -> torch.Tensor:
@@ -92,31 +156,50 @@ class BiScaleEncoder(nn.Module):
                 self.lr = _GATStack(H, cfg.heads, cfg.lr_layers)
                 self.gate = nn.Linear(2 * H, 1)                # w_g, b_g of Eq. 6
         else:
-            self.mlp = nn.Sequential(nn.ELU(), nn.Linear(H, H), nn.ELU())
+            self.mlp = nn.Sequential(ELU(), nn.Linear(H, H), ELU())
         self.norm = nn.LayerNorm(H)
 
     def forward(self, x: torch.Tensor, adj: torch.Tensor, lr_adj: torch.Tensor | None = None,
-                return_parts: bool = False):
+                return_parts: bool = False, query: torch.Tensor | None = None, tiled: bool = False):
+        """``query [B, K]`` node indices: the embeddings of those nodes only, ``[B, K, hidden]`` (= the
+        full output gathered there, computed where it is read: each distinct query node once, the
+        last GAT layers at the query nodes and their in-neighbours). ``tiled``: graph b uses
+        adjacency ``b % B_a``, see :class:`GATLayer`."""
         h0 = self.inp(x)                                       # [B, n, H]
         cfg = self.cfg
+        B, n, H = h0.shape
+        if query is None:
+            nodes = None
+        else:                                                  # distinct (graph, node) pairs
+            flat = (torch.arange(B).unsqueeze(1) * n + query).reshape(-1)
+            mark = torch.zeros(B * n, dtype=torch.bool)
+            mark[flat] = True
+            nodes = mark.nonzero().squeeze(1)                  # [U] sorted flat ids b * n + v
+            slot = torch.empty(B * n, dtype=torch.long)
+            slot[nodes] = torch.arange(nodes.numel())
+            back = slot[flat].view(B, -1)                      # [B, K] row of each query
+
+        def finish(out, parts):
+            if nodes is not None:
+                out, parts = out[back], {k: v[back] for k, v in parts.items()}
+            return (out, parts) if return_parts else out
+
         if not cfg.bi_scale:
-            out = self.norm(self.mlp(h0))
-            return (out, {}) if return_parts else out
-        h_loc = self.local(h0, _with_self_loops(adj))
+            return finish(self.norm(self.mlp(h0 if nodes is None else h0.reshape(B * n, H)[nodes])), {})
+        h_loc = self.local(h0, adj, tiled=tiled, nodes=nodes)
         if not cfg.long_range:
-            out = self.norm(h_loc)
-            return (out, {'h_loc': h_loc}) if return_parts else out
+            return finish(self.norm(h_loc), {'h_loc': h_loc})
         if lr_adj is None:
             raise ValueError('long_range encoder needs lr_adj')
-        B, n, H = h0.shape
         M = lr_adj.shape[-1] - n
         med = self.mediator.expand(B, M, H)
-        h_lr = self.lr(torch.cat([h0, med], dim=1), _with_self_loops(lr_adj))[:, :n]
-        kappa = torch.sigmoid(self.gate(torch.cat([h_loc, h_lr], dim=-1)))   # [B, n, 1]
+        lr_nodes = None if nodes is None else nodes + torch.div(nodes, n, rounding_mode='floor') * M
+        h_lr = self.lr(torch.cat([h0, med], dim=1), lr_adj, tiled=tiled, nodes=lr_nodes)
+        if nodes is None:
+            h_lr = h_lr[:, :n]
+        kappa = torch.sigmoid(self.gate(torch.cat([h_loc, h_lr], dim=-1)))   # [B, n, 1] or [U, 1]
         out = self.norm((1 - kappa) * h_loc + kappa * h_lr)
-        if return_parts:
-            return out, {'h_loc': h_loc, 'h_lr': h_lr, 'kappa': kappa}
-        return out
+        return finish(out, {'h_loc': h_loc, 'h_lr': h_lr, 'kappa': kappa})
 
 
 class TimeEmbedding(nn.Module):
@@ -134,4 +217,4 @@ class TimeEmbedding(nn.Module):
     def forward(self, t: torch.Tensor) -> torch.Tensor:
         tt = t.float().unsqueeze(-1) / self.horizon                 # [B, 1]
         ang = torch.pi * tt * self.k                                # [B, freqs]
-        return F.elu(self.lin(torch.cat([tt, torch.sin(ang), torch.cos(ang)], dim=-1)))
+        return elu(self.lin(torch.cat([tt, torch.sin(ang), torch.cos(ang)], dim=-1)))

@@ -31,10 +31,10 @@ Shapes:
 from __future__ import annotations
 
 import math
+import threading
 import time
 import warnings
 import weakref
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import torch
@@ -48,34 +48,43 @@ TINY = 1e-30  # a softmax denominator below this means the shifted logits underf
 # --------------------------------------------------------------------------- edge-list structure
 @dataclass(frozen=True)
 class EdgeIndex:
-    """CSR view of ``adj [B_a, n, n]`` for ``B = G * B_a`` graphs and ``H`` heads.
+    """The attention pattern of one GAT layer as a CSR matrix from an input node-head grid (columns)
+    to output node-head rows, shared by all heads: row ``u * H + h`` holds the in-edges of output
+    node u for head h, column ``v * H + h`` is input node v. ``P`` = number of entries.
 
-    Row ``r = (b * n + v) * H + h`` (graph b, destination node v, head h) holds the in-edges of v,
-    sources ascending; the entry of source u has column ``(b * n + u) * H + h``, i.e. rows and columns
-    both index the flattened ``[B, n, H]`` node-head grid. ``P`` = number of entries = H * G * nnz(adj).
+    * full (:func:`edge_index`): input and output are the ``graphs * n`` nodes of a batch of graphs
+      (``rows == cols``), with the transposed CSR for the backward: crow_t ``[rows + 1]``,
+      col_t ``[P]``, and perm_t ``[P]`` (entry k of the transpose is entry ``perm_t[k]`` here);
+    * rows of a full index (:func:`row_index`, :func:`tree_index`): a list of output nodes (the
+      only nodes a caller reads, and what they need), ``src_row [rows]`` = the input row of each
+      output row's own node, ``dst [P]`` = ``src_row[row]``; no transpose (few rows).
 
-    crow ``[R + 1]``, col ``[P]``, row ``[P]`` (row of each entry): the CSR of ``adj``;
-    crow_t ``[R + 1]``, col_t ``[P]``: the CSR of its transpose (rows = sources), and
-    perm_t ``[P]``: entry k of the transpose is entry ``perm_t[k]`` of ``adj``'s CSR.
+    crow ``[rows + 1]``, col ``[P]``, row ``[P]`` (row of each entry); int32. ``inputs [cols / H]``
+    (rows indices only): the input nodes the index reads, in the caller's input grid; columns and
+    ``dst`` then number those nodes only (:meth:`GATLayer.attend` projects just them).
     """
 
-    B: int
-    n: int
     H: int
+    rows: int
+    cols: int
     crow: torch.Tensor
     col: torch.Tensor
     row: torch.Tensor
-    crow_t: torch.Tensor
-    col_t: torch.Tensor
-    perm_t: torch.Tensor
-
-    @property
-    def R(self) -> int:
-        return self.B * self.n * self.H
+    src_row: torch.Tensor | None = None
+    dst: torch.Tensor | None = None
+    crow_t: torch.Tensor | None = None
+    col_t: torch.Tensor | None = None
+    perm_t: torch.Tensor | None = None
+    graphs: int = 0
+    n: int = 0
+    inputs: torch.Tensor | None = None
 
     @property
     def P(self) -> int:
         return int(self.col.numel())
+
+
+IDX = torch.int32   # index dtype of the CSR arrays (MKL's sparse kernels take int32 without a conversion)
 
 
 def _expand_rows(deg: torch.Tensor, G: int, H: int):
@@ -85,13 +94,13 @@ def _expand_rows(deg: torch.Tensor, G: int, H: int):
     Ba, n = deg.shape
     row_len = deg.view(Ba, 1, n, 1).expand(Ba, G, n, H).reshape(-1)
     R = row_len.numel()
-    crow = torch.zeros(R + 1, dtype=torch.int64)
-    torch.cumsum(row_len, 0, out=crow[1:])
+    crow = torch.zeros(R + 1, dtype=IDX)
+    torch.cumsum(row_len, 0, dtype=IDX, out=crow[1:])
     P = int(crow[-1])
-    row = torch.repeat_interleave(torch.arange(R), row_len, output_size=P)
+    row = torch.repeat_interleave(torch.arange(R, dtype=IDX), row_len, output_size=P)
     d = deg.reshape(-1)
-    start = (d.cumsum(0) - d).view(Ba, 1, n, 1).expand(Ba, G, n, H).reshape(-1)   # first edge of (a, v)
-    base = torch.arange(P) + (start - crow[:-1]).index_select(0, row)
+    start = (d.cumsum(0, dtype=IDX) - d).view(Ba, 1, n, 1).expand(Ba, G, n, H).reshape(-1)   # first edge of (a, v)
+    base = torch.arange(P, dtype=IDX) + (start - crow[:-1]).index_select(0, row)
     return crow, row, base
 
 
@@ -105,16 +114,19 @@ def edge_index(adj: torch.Tensor, G: int = 1, H: int = 1, self_loops: bool = Fal
     with torch.no_grad():
         a = adj.bool()
         Ba, n, _ = a.shape
+        if Ba * G * n * n * H >= 2 ** 31:
+            raise ValueError(f'edge_index: {Ba * G} graphs of {n} nodes x {H} heads overflow int32 indices')
         union = a.any(0)
         if self_loops:
             union |= torch.eye(n, dtype=torch.bool, device=a.device)
-        ud, us = union.nonzero(as_tuple=True)               # union edges sorted by (dst, src)
+        ud, us = (t.to(IDX) for t in union.nonzero(as_tuple=True))   # union edges sorted by (dst, src)
         present = a[:, ud, us]                              # [B_a, E_u]
         if self_loops:
             present |= (ud == us)
         # the edges: (adjacency, union edge) pairs sorted by (adjacency, dst, src)
-        fa, fe = present.nonzero(as_tuple=True)
-        deg = torch.zeros(Ba, n, dtype=torch.int64).index_add_(1, ud, present.long())
+        fe = present.nonzero(as_tuple=True)[1]
+        p32 = present.to(IDX)
+        deg = torch.zeros(Ba, n, dtype=IDX).index_add_(1, ud, p32)
         crow, row, base = _expand_rows(deg, G, H)
         col = row + ((us - ud).index_select(0, fe) * H).index_select(0, base)
         # the transpose: union edges sorted by (src, dst), the same scheme with out-degrees
@@ -122,90 +134,224 @@ def edge_index(adj: torch.Tensor, G: int = 1, H: int = 1, self_loops: bool = Fal
         ud_t, us_t = us[order], ud[order]                   # row (= src) and column (= dst) of the transpose
         present_t = present[:, order]
         ta, te = present_t.nonzero(as_tuple=True)
-        deg_t = torch.zeros(Ba, n, dtype=torch.int64).index_add_(1, ud_t, present_t.long())
+        deg_t = torch.zeros(Ba, n, dtype=IDX).index_add_(1, ud_t, p32[:, order])
         crow_t, row_t, base_t = _expand_rows(deg_t, G, H)
         col_t = row_t + ((us_t - ud_t).index_select(0, te) * H).index_select(0, base_t)
         # entry of the transpose -> entry of adj's CSR: same row as col_t, rank of the source among
         # that row's entries = (edge's index in the sorted edge list) - (first edge of its dst)
-        fidx = (present.reshape(-1).cumsum(0) - 1).view(Ba, -1)[ta, order[te]]
+        fidx = (p32.reshape(-1).cumsum(0, dtype=IDX) - 1).view(Ba, -1)[ta, order[te]]
         d = deg.reshape(-1)
-        rank = fidx - (d.cumsum(0) - d).index_select(0, ta * n + us_t.index_select(0, te))
+        rank = fidx - (d.cumsum(0, dtype=IDX) - d).index_select(0, ta.to(IDX) * n + us_t.index_select(0, te))
         perm_t = crow.index_select(0, col_t) + rank.index_select(0, base_t)
-    return EdgeIndex(B=Ba * G, n=n, H=H, crow=crow, col=col, row=row, crow_t=crow_t, col_t=col_t, perm_t=perm_t)
+    R = Ba * G * n * H
+    return EdgeIndex(H=H, rows=R, cols=R, crow=crow, col=col, row=row, crow_t=crow_t, col_t=col_t,
+                     perm_t=perm_t, graphs=Ba * G, n=n)
 
 
-_CACHE: 'OrderedDict[tuple, tuple]' = OrderedDict()
+def _rows_of(ei: EdgeIndex, nodes: torch.Tensor):
+    """Rows of the full index ``ei`` for ``nodes [U]``, node ids of a grid of T tiled copies of ei's
+    input (node ``t * graphs * n + i`` is node i of copy t): ``(base [U, H] row of ei, tile [U]
+    column offset, start [U, H], length [U, H])``."""
+    per = ei.graphs * ei.n
+    t = torch.div(nodes, per, rounding_mode='floor')
+    base = ((nodes - t * per) * ei.H).unsqueeze(1) + torch.arange(ei.H, dtype=IDX)
+    start = ei.crow.index_select(0, base.reshape(-1)).view(base.shape)
+    length = ei.crow.index_select(0, base.reshape(-1) + 1).view(base.shape) - start
+    return base, t * ei.cols, start, length
+
+
+def _gather_rows(length: torch.Tensor, start: torch.Tensor):
+    """CSR of rows with ``length [R]`` entries copied from ``start [R]`` on: ``(crow, row, entry)``."""
+    R = length.numel()
+    crow = torch.zeros(R + 1, dtype=IDX)
+    torch.cumsum(length, 0, dtype=IDX, out=crow[1:])
+    P = int(crow[-1])
+    row = torch.repeat_interleave(torch.arange(R, dtype=IDX), length, output_size=P)
+    entry = torch.arange(P, dtype=IDX) + (start - crow[:-1]).index_select(0, row)
+    return crow, row, entry
+
+
+def row_index(ei: EdgeIndex, nodes: torch.Tensor, copies: int = 1) -> EdgeIndex:
+    """The rows of the full index ``ei`` for output ``nodes [U]`` (node ids of ``copies`` tiled
+    copies of ei's input grid, see :func:`_rows_of`), reading only the input nodes it needs
+    (``inputs``: the in-neighbours and the output nodes themselves)."""
+    with torch.no_grad():
+        nodes = nodes.to(IDX)
+        H = ei.H
+        base, tile, start, length = _rows_of(ei, nodes)
+        crow, row, entry = _gather_rows(length.reshape(-1), start.reshape(-1))
+        col = ei.col.index_select(0, entry) + tile.repeat_interleave(H).index_select(0, row)
+        # number the input nodes read (sources and the output nodes' own rows) compactly
+        src_node = torch.div(col, H, rounding_mode='floor')
+        used = torch.zeros(copies * ei.cols // H, dtype=torch.bool)
+        used[src_node.long()] = True
+        used[nodes.long()] = True
+        inputs = used.nonzero().squeeze(1).to(IDX)
+        slot = torch.empty(used.numel(), dtype=IDX)
+        slot[inputs.long()] = torch.arange(inputs.numel(), dtype=IDX)
+        col = slot.index_select(0, src_node) * H + (col - src_node * H)
+        src_row = ((slot.index_select(0, nodes) * H).unsqueeze(1) + torch.arange(H, dtype=IDX)).reshape(-1)
+    return EdgeIndex(H=H, rows=src_row.numel(), cols=inputs.numel() * H, crow=crow, col=col, row=row,
+                     src_row=src_row, dst=src_row.index_select(0, row), inputs=inputs)
+
+
+def tree_index(ei: EdgeIndex, nodes: torch.Tensor, copies: int = 1):
+    """Two layers at output ``nodes [U]`` (ids as in :func:`row_index`) computed on the nodes they
+    read only: ``(sources [S], first, second, own [U])`` with ``sources`` the in-neighbours of each
+    output node in CSR order (repeats included, so row u's entries are consecutive), ``first`` the
+    :func:`row_index` of ``sources`` (the first layer at those nodes) and ``second`` an index from
+    that ``[S]`` grid to the U outputs; ``own[u]`` = the position of u itself among ``sources``.
+    None if some output node has no self loop (its own first-layer state would be missing)."""
+    with torch.no_grad():
+        nodes = nodes.to(IDX)
+        H = ei.H
+        base, tile, start, length = _rows_of(ei, nodes)
+        deg = length[:, 0]                                          # in-degree (head 0 rows)
+        crow1, seg, entry = _gather_rows(deg, start[:, 0])
+        sources = torch.div(ei.col.index_select(0, entry), H, rounding_mode='floor') + \
+            torch.div(tile, H, rounding_mode='floor').index_select(0, seg)
+        own = (sources == nodes.index_select(0, seg)).nonzero().squeeze(1).to(IDX)
+        if own.numel() != nodes.numel():
+            return None
+        first = row_index(ei, sources, copies)
+        s_start = crow1[:-1]
+        crow2, row2, j = _gather_rows(deg.repeat_interleave(H), torch.zeros(nodes.numel() * H, dtype=IDX))
+        u2 = torch.div(row2, H, rounding_mode='floor')
+        h2 = row2 - u2 * H
+        col2 = (s_start.index_select(0, u2) + j) * H + h2
+        src_row = ((own * H).unsqueeze(1) + torch.arange(H, dtype=IDX)).reshape(-1)
+        second = EdgeIndex(H=H, rows=nodes.numel() * H, cols=sources.numel() * H, crow=crow2, col=col2, row=row2,
+                           src_row=src_row, dst=src_row.index_select(0, row2))
+    return sources, first, second, own
+
+
+_CACHE: list = []          # [(meta, weakref to adj, adj._version or None, copy of adj or None, EdgeIndex)]
 _CACHE_SIZE = 6
+_COMPARE_MAX = 1 << 22     # compare contents (not only identity) of adjacencies up to this many entries
+_CACHE_LOCK = threading.Lock()
 
 
 def cached_edge_index(adj: torch.Tensor, G: int, H: int, self_loops: bool) -> EdgeIndex:
-    """:func:`edge_index`, remembered for the last few adjacency tensors (the same ``adj`` object, not
-    modified in place since): a training update runs the actor, the critic and the target critic
-    over the same batch, and each stack of layers shares one structure."""
-    if adj.is_inference() or adj.requires_grad:
-        return edge_index(adj, G, H, self_loops)
-    key = (id(adj), adj._version, tuple(adj.shape), G, H, self_loops)
-    hit = _CACHE.get(key)
-    if hit is not None and hit[0]() is adj:
-        _CACHE.move_to_end(key)
-        return hit[1]
+    """:func:`edge_index`, remembered for the last few adjacencies. A hit is the same tensor object,
+    unmodified since (a training update runs the actor, the critic and the target critic over one
+    batch), or, for small adjacencies, equal contents (G_t changes only on reveals, so consecutive
+    steps of a rollout or an evaluation mostly have the same graphs). A structure built under
+    ``torch.inference_mode`` (inference tensors) is only reused there."""
+    inference = torch.is_inference_mode_enabled()
+    meta = (tuple(adj.shape), adj.dtype, G, H, self_loops)
+    tracked = not adj.is_inference()
+    small = adj.numel() <= _COMPARE_MAX
+    with _CACHE_LOCK:
+        for i, (m, built_inference, ref, version, copy, ei) in enumerate(_CACHE):
+            if m != meta or (built_inference and not inference):
+                continue
+            same = tracked and ref() is adj and version == adj._version
+            if same or (small and copy is not None and torch.equal(copy, adj)):
+                _CACHE.insert(0, _CACHE.pop(i))
+                return ei
     ei = edge_index(adj, G, H, self_loops)
-    _CACHE[key] = (weakref.ref(adj), ei)
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
+    with _CACHE_LOCK:
+        _CACHE.insert(0, (meta, inference, weakref.ref(adj), adj._version if tracked else None,
+                          adj.detach().clone() if small else None, ei))
+        del _CACHE[_CACHE_SIZE:]
     return ei
 
 
-def _csr(crow: torch.Tensor, col: torch.Tensor, values: torch.Tensor, R: int) -> torch.Tensor:
+def _csr(crow: torch.Tensor, col: torch.Tensor, values: torch.Tensor, R: int, cols: int | None = None) -> torch.Tensor:
     with warnings.catch_warnings():   # "sparse CSR support is in beta": the ops used here are tested
         warnings.simplefilter('ignore')
-        return torch.sparse_csr_tensor(crow, col, values, (R, R))
+        return torch.sparse_csr_tensor(crow, col, values, (R, R if cols is None else cols))
 
 
-class _EdgeSoftmaxAggregate(torch.autograd.Function):
-    """``out[r] = sum_{p in row r} softmax_r(e)[p] * z[col[p]]`` for CSR-ordered logits ``e [P]`` and
-    ``z [R, C]`` (rows of the flattened node-head grid, see :class:`EdgeIndex`) -> ``[R, C]``.
+def _spmm(A: torch.Tensor, z: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """``out = A @ z`` for CSR ``A``, written straight into ``out`` (``beta=0``): the default path
+    zero-fills a result and copies it."""
+    return torch.addmm(out, A, z, beta=0.0, out=out)
 
-    ``shift [R]`` must bound every logit of its row from above (then exp never overflows); the exact
-    row max is used instead if a row's shifted logits all underflow. The shift is a constant of the
-    softmax (it cancels), so no gradient flows to it.
+
+class _EdgeAttention(torch.autograd.Function):
+    """Attention and aggregation of one GAT layer over an :class:`EdgeIndex`, for G copies of its
+    input grid (the robots of one episode share one index):
+
+        e_p = LeakyReLU(a_dst[dst_p] + a_src[col_p]),   out[r] = sum_{p in row r} softmax_r(e)_p z[col_p]
+
+    ``a_src, a_dst [G, cols]``, ``z [G, cols, C]`` -> ``[G, rows, C]``. On a full index the softmax is
+    shifted by an upper bound of each row's logits (``leaky(a_dst + max_u a_src)`` over the row's
+    graph: LeakyReLU is increasing), so exp never overflows; if a row's shifted logits all
+    underflow, and on the other indices, the exact row max is used. The aggregation is one CSR
+    matmul per copy; its backward is a matmul with the transposed CSR (w.r.t. z) and
+    ``sampled_addmm`` (w.r.t. the weights). Index ops run on dim 0 (``index_add_`` on another dim
+    is ~20x slower on CPU).
     """
 
     @staticmethod
-    def forward(ctx, e, z, shift, ei: EdgeIndex):
-        R = ei.R
-        if ei.P == 0:
+    def forward(ctx, a_src, a_dst, z, ei: EdgeIndex, slope: float):
+        G, C = z.shape[0], z.shape[2]
+        R, P, H = ei.rows, ei.P, ei.H
+        ctx.ei, ctx.slope = ei, slope
+        out = z.new_empty(G, R, C)
+        if P == 0:
             ctx.empty = True
-            return z.new_zeros(R, z.shape[1])
+            return out.zero_()
         ctx.empty = False
-        w = torch.exp(e - shift.index_select(0, ei.row))
-        den = torch.zeros(R, dtype=e.dtype).index_add_(0, ei.row, w).index_select(0, ei.row)
-        if bool((den < TINY).any()):
-            m = torch.full((R,), -math.inf, dtype=e.dtype).scatter_reduce_(0, ei.row, e, 'amax')
-            w = torch.exp(e - m.index_select(0, ei.row))
-            den = torch.zeros(R, dtype=e.dtype).index_add_(0, ei.row, w).index_select(0, ei.row)
-        alpha = w / den
-        out = _csr(ei.crow, ei.col, alpha, R) @ z
-        ctx.save_for_backward(alpha, z)
-        ctx.ei = ei
+        dst = ei.row if ei.dst is None else ei.dst
+        alpha = z.new_empty(G, P)
+        pos = torch.empty(G, P, dtype=torch.bool)
+        for g in range(G):
+            s = a_dst[g].index_select(0, dst) + a_src[g].index_select(0, ei.col)
+            torch.gt(s, 0, out=pos[g])
+            e = F.leaky_relu(s, slope)
+            w = None
+            if ei.graphs:
+                top = a_src[g].view(ei.graphs, ei.n, H).amax(1, keepdim=True)            # [graphs, 1, H]
+                shift = F.leaky_relu(a_dst[g].view(ei.graphs, ei.n, H) + top, slope).reshape(-1)
+                w = torch.exp(e - shift.index_select(0, ei.row))
+                den = torch.zeros(R, dtype=w.dtype).index_add_(0, ei.row, w).index_select(0, ei.row)
+            if w is None or bool((den < TINY).any()):
+                m = torch.full((R,), -math.inf, dtype=e.dtype).scatter_reduce_(0, ei.row.long(), e, 'amax')
+                w = torch.exp(e - m.index_select(0, ei.row))
+                den = torch.zeros(R, dtype=w.dtype).index_add_(0, ei.row, w).index_select(0, ei.row)
+            torch.div(w, den, out=alpha[g])
+            _spmm(_csr(ei.crow, ei.col, alpha[g], R, ei.cols), z[g], out[g])
+        ctx.save_for_backward(alpha, pos, z)
         return out
 
     @staticmethod
-    def backward(ctx, g):
-        if ctx.empty:
-            return None, torch.zeros_like(g) if ctx.needs_input_grad[1] else None, None, None
-        alpha, z = ctx.saved_tensors
+    def backward(ctx, g_out):
         ei = ctx.ei
-        g = g.contiguous()
-        ge = gz = None
-        if ctx.needs_input_grad[1]:      # dL/dz = A^T g
-            gz = _csr(ei.crow_t, ei.col_t, alpha.index_select(0, ei.perm_t), ei.R) @ g
-        if ctx.needs_input_grad[0]:      # dL/dalpha_p = <g[row p], z[col p]>, then the softmax backward
-            ga = torch.sparse.sampled_addmm(_csr(ei.crow, ei.col, alpha, ei.R), g, z.t(), beta=0.0).values()
-            t = alpha * ga
-            s = torch.zeros(ei.R, dtype=t.dtype).index_add_(0, ei.row, t)
-            ge = t - alpha * s.index_select(0, ei.row)
-        return ge, gz, None, None
+        need_src, need_dst, need_z = ctx.needs_input_grad[:3]
+        if ctx.empty:
+            zg = torch.zeros(g_out.shape[0], ei.cols, dtype=g_out.dtype)
+            return (zg if need_src else None, zg if need_dst else None,
+                    torch.zeros(g_out.shape[0], ei.cols, g_out.shape[2], dtype=g_out.dtype) if need_z else None,
+                    None, None)
+        alpha, pos, z = ctx.saved_tensors
+        G, C = z.shape[0], z.shape[2]
+        g_out = g_out.contiguous()
+        dst = ei.row if ei.dst is None else ei.dst
+        full = ei.crow_t is not None
+        gsrc = torch.zeros(G, ei.cols, dtype=z.dtype) if need_src else None
+        gdst = torch.zeros(G, ei.cols, dtype=z.dtype) if need_dst else None
+        gz = (z.new_empty(G, ei.cols, C) if full else z.new_zeros(G, ei.cols, C)) if need_z else None
+        for g in range(G):
+            if need_z:                    # dL/dz = A^T g
+                if full:
+                    _spmm(_csr(ei.crow_t, ei.col_t, alpha[g].index_select(0, ei.perm_t), ei.cols, ei.rows),
+                          g_out[g], gz[g])
+                else:                     # few rows: scatter the messages
+                    gz[g].index_add_(0, ei.col, alpha[g].unsqueeze(-1) * g_out[g].index_select(0, ei.row))
+            if need_src or need_dst:      # dL/dalpha_p = <g[row p], z[col p]>, softmax and LeakyReLU backward
+                ga = torch.sparse.sampled_addmm(_csr(ei.crow, ei.col, alpha[g], ei.rows, ei.cols), g_out[g],
+                                                z[g].t(), beta=0.0).values()
+                t = alpha[g] * ga
+                srow = torch.zeros(ei.rows, dtype=t.dtype).index_add_(0, ei.row, t)
+                ge = t.sub_(alpha[g] * srow.index_select(0, ei.row))
+                gs = torch.where(pos[g], ge, ge * ctx.slope)
+                if need_dst:
+                    gdst[g].index_add_(0, dst, gs)
+                if need_src:
+                    gsrc[g].index_add_(0, ei.col, gs)
+        return gsrc, gdst, gz, None, None
 
 
 # --------------------------------------------------------------------------- layer
@@ -237,30 +383,45 @@ class GATLayer(nn.Module):
         return self.heads * self.out_ch if self.concat else self.out_ch
 
     def forward(self, x: torch.Tensor, adj: torch.Tensor, sparse: bool | None = None,
-                edges: EdgeIndex | None = None) -> torch.Tensor:
-        """``edges``: the :func:`edge_index` of ``adj`` for this batch and head count, built by the
-        caller once for several layers (edge-list path only)."""
+                edges: EdgeIndex | None = None, tiled: bool = False) -> torch.Tensor:
+        """``tiled``: graph b uses adjacency ``b % B_a`` (the adjacency batch repeated ``B // B_a``
+        times) instead of ``b // (B // B_a)``. ``edges``: the full :func:`edge_index` of ``adj`` for
+        this head count (edge-list path), built by the caller once for several layers; with
+        ``tiled`` it may cover the B_a graphs of one copy."""
         B, n, _ = x.shape
         Ba = adj.shape[0]
         if B % Ba:
             raise ValueError(f'batch {B} is not a multiple of adjacency batch {Ba}')
-        use_sparse = self.auto_sparse(B, n) if sparse is None else sparse
-        if use_sparse:
-            if edges is None:
-                edges = edge_index(adj, B // Ba, self.heads)
-            elif (edges.B, edges.n, edges.H) != (B, n, self.heads):
-                raise ValueError(f'edges built for B={edges.B}, n={edges.n}, H={edges.H}; '
-                                 f'layer input has B={B}, n={n}, H={self.heads}')
-            out = self._edges(x, edges)                 # [B, n, H, C]
-        else:
-            out = self._dense(x, adj)
-        H, C = self.heads, self.out_ch
-        out = out.reshape(B, n, H * C) if self.concat else out.mean(dim=2)
-        if self.bias is not None:
-            out = out + self.bias
-        return out
+        use_sparse = (self.auto_sparse(B, n) if sparse is None else sparse) or edges is not None
+        if not use_sparse:
+            out = self._dense(x, adj, tiled)
+            H, C = self.heads, self.out_ch
+            out = out.reshape(B, n, H * C) if self.concat else out.mean(dim=2)
+            return out + self.bias if self.bias is not None else out
+        if edges is None:
+            edges = edge_index(adj, 1 if tiled else B // Ba, self.heads)
+        if edges.n != n or edges.H != self.heads or edges.crow_t is None or (B * n * self.heads) % edges.cols:
+            raise ValueError(f'edges: a full index of {edges.graphs} graphs of {edges.n} nodes, {edges.H} heads; '
+                             f'layer input has {B} graphs of {n} nodes, {self.heads} heads')
+        return self.attend(x.reshape(-1, edges.cols // self.heads, x.shape[-1]), edges).view(B, n, -1)
 
-    def _dense(self, x, adj):
+    def attend(self, x: torch.Tensor, ei: EdgeIndex) -> torch.Tensor:
+        """Edge-list path: ``x [G, N_in, F]`` (G copies of the index's input grid of N_in nodes; with
+        ``ei.inputs`` only those rows are read) -> ``[G, N_out, out_dim]`` at the index's output
+        nodes (bias included)."""
+        if ei.inputs is not None:
+            x = x.index_select(1, ei.inputs)
+        G, N_in, _ = x.shape
+        H, C = self.heads, self.out_ch
+        z = F.linear(x, self.lin.weight)                            # [G, N_in, H C]
+        a = F.linear(x, self.attention_weight())                    # [G, N_in, 2H]
+        a_src = a[..., :H].reshape(G, -1)                           # [G, N_in H] node-head grid
+        a_dst = a[..., H:].reshape(G, -1)
+        out = _EdgeAttention.apply(a_src, a_dst, z.view(G, N_in * H, C), ei, self.negative_slope)
+        out = out.view(G, -1, H * C) if self.concat else out.view(G, -1, H, C).mean(dim=2)
+        return out + self.bias if self.bias is not None else out
+
+    def _dense(self, x, adj, tiled: bool = False):
         B, n, _ = x.shape
         H, C = self.heads, self.out_ch
         z = self.lin(x).view(B, n, H, C)
@@ -270,8 +431,12 @@ class GATLayer(nn.Module):
         G = B // Ba
         # scores e[b, h, dst, src]
         e = a_dst.permute(0, 2, 1).unsqueeze(-1) + a_src.permute(0, 2, 1).unsqueeze(-2)
-        e = F.leaky_relu(e, self.negative_slope).view(Ba, G, H, n, n)
-        m = adj.view(Ba, 1, 1, n, n)
+        if tiled:
+            e = F.leaky_relu(e, self.negative_slope).view(G, Ba, H, n, n)
+            m = adj.view(1, Ba, 1, n, n)
+        else:
+            e = F.leaky_relu(e, self.negative_slope).view(Ba, G, H, n, n)
+            m = adj.view(Ba, 1, 1, n, n)
         e = e.masked_fill(~m, NEG)
         alpha = torch.softmax(e, dim=-1) * m        # exact zeros off the graph (and empty rows)
         alpha = alpha.view(B, H, n, n)
@@ -281,21 +446,6 @@ class GATLayer(nn.Module):
         """``[2H, F_in]``: ``x @ W.T`` gives ``(a_src, a_dst)`` directly (each is linear in x: ``a = (x W_h^T) . att_h``)."""
         w = self.lin.weight.view(self.heads, self.out_ch, -1)
         return torch.cat([torch.einsum('hcf,hc->hf', w, self.att_src), torch.einsum('hcf,hc->hf', w, self.att_dst)])
-
-    def _edges(self, x, ei: EdgeIndex):
-        B, n, _ = x.shape
-        H, C = self.heads, self.out_ch
-        xf = x.reshape(B * n, -1)
-        z = F.linear(xf, self.lin.weight)                           # [B n, H C]
-        a = F.linear(xf, self.attention_weight())                   # [B n, 2H]
-        a_src, a_dst = a[:, :H].reshape(-1), a[:, H:].reshape(-1)   # [B n H] node-head grid
-        e = F.leaky_relu(a_dst.index_select(0, ei.row) + a_src.index_select(0, ei.col), self.negative_slope)
-        with torch.no_grad():   # row shift: leaky_relu is increasing, so a_dst + max_u a_src bounds every logit
-            top = a_src.view(B, n, H).amax(1, keepdim=True)
-            shift = F.leaky_relu(a_dst.view(B, n, H) + top, self.negative_slope).reshape(-1)
-        out = _EdgeSoftmaxAggregate.apply(e, z.view(B * n * H, C), shift, ei)
-        return out.view(B, n, H, C)
-
 
 def path_graph_adj(n: int, batch: int = 1) -> torch.Tensor:
     """``[batch, n, n]`` bool adjacency of a path 0-1-...-(n-1) plus a chord every 7 nodes and

@@ -9,7 +9,8 @@ sees it, see :func:`blind_observation`.
 """
 from __future__ import annotations
 
-from typing import Dict, Optional
+import dataclasses
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 import torch
@@ -98,6 +99,43 @@ def blind_observation(static: MapStatic, obs: Obs) -> Obs:
     return blind
 
 
+def distinct_states(obs: Obs) -> Optional[Tuple[np.ndarray, np.ndarray]]:
+    """``(first [U], inverse [B])``: episodes ``first`` hold the U distinct team-knowledge states of the
+    batch and episode b's state is that of ``first[inverse[b]]``; None if all B are distinct.
+
+    Everything an actor reads (:func:`obs_tensors`, :func:`blind_observation`) is a function of
+    ``(status, positions, belief, t)`` and the mediators' drop sets (``lr_adj[:, :n, n:]``), the
+    observation module's contract; greedy evaluation batches repeat few states (simple_case, 1,000
+    episodes: a few dozen), so the actor runs once per distinct state.
+    """
+    B, n = obs.belief.shape
+    if B < 2:
+        return None
+    parts = [obs.status, obs.positions, obs.belief, obs.t[:, None], obs.lr_adj[:, :n, n:]]
+    key = np.concatenate([np.ascontiguousarray(p).reshape(B, -1).view(np.uint8) for p in parts], axis=1)
+    pad = -key.shape[1] % 8
+    words = np.concatenate([key, np.zeros((B, pad), np.uint8)], axis=1).view(np.uint64)
+    # group by a 64-bit hash of each row (an integer sort), then check the groups row by row
+    mult = np.random.default_rng(0).integers(1, 2 ** 63, size=words.shape[1], dtype=np.uint64) | np.uint64(1)
+    with np.errstate(over='ignore'):
+        h = (words * mult).sum(axis=1, dtype=np.uint64)
+    _, first, inverse = np.unique(h, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    if not np.array_equal(words, words[first[inverse]]):      # a hash collision: exact grouping
+        _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        inverse = inverse.reshape(-1)
+    if len(first) == B:
+        return None
+    return first, inverse
+
+
+def take_episodes(obs: Obs, idx: np.ndarray) -> Obs:
+    """The observation of episodes ``idx`` only (every per-episode array indexed, ``agent_id`` kept)."""
+    per_episode = {f.name: getattr(obs, f.name)[idx] for f in dataclasses.fields(obs)
+                   if f.name not in ('agent_id', 'version')}
+    return dataclasses.replace(obs, **per_episode)
+
+
 class LearnedPolicy:
     """Greedy/sampling policy over a trained actor; ``name`` is shown by the evaluator."""
 
@@ -110,9 +148,16 @@ class LearnedPolicy:
             raise ValueError('structure_blind policy needs the MapStatic')
         self.name = name
 
-    @torch.no_grad()
     def logits(self, obs: Obs) -> np.ndarray:
-        """``[B, N, A]`` float64 logits (-inf at invalid slots)."""
+        """``[B, N, A]`` float64 logits (-inf at invalid slots). Computed once per distinct state of
+        the batch (:func:`distinct_states`) and broadcast back."""
+        groups = distinct_states(obs)
+        if groups is not None:
+            return self._logits(take_episodes(obs, groups[0]))[groups[1]]
+        return self._logits(obs)
+
+    @torch.inference_mode()
+    def _logits(self, obs: Obs) -> np.ndarray:
         if self.structure_blind:
             obs = blind_observation(self.static, obs)
         return self.actor(*actor_args(obs_tensors(obs, self.actor.cfg.f_act > 0))).double().numpy()

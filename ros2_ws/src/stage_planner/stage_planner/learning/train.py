@@ -39,7 +39,8 @@ from stage_planner.core.env import EnvConfig, SearchEnv
 from stage_planner.core.evaluate import evaluate
 from stage_planner.learning.actor import masked_entropy
 from stage_planner.learning.critic import counterfactual_baseline
-from stage_planner.learning.learned_policy import LearnedPolicy, actor_args, blind_observation, obs_tensors
+from stage_planner.learning.learned_policy import (LearnedPolicy, actor_args, blind_observation, distinct_states,
+                                                    obs_tensors, take_episodes)
 from stage_planner.learning.models import build_models
 from stage_planner.learning.train_config import TrainConfig
 from stage_planner.planners.baselines import BASELINES
@@ -156,7 +157,7 @@ class Trainer:
         to_goal = torch.where(near.sum(-1, keepdim=True) > 0, near / near.sum(-1, keepdim=True).clamp_min(1), uni)
         return torch.where(torch.from_numpy(goals >= 0)[..., None], to_goal, actor_probs)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def rollout(self) -> Dict[str, torch.Tensor]:
         """Returns a dict of ``[S, B, ...]`` tensors (S = steps until all B episodes ended);
         ``learn [S, B]`` marks the live steps taken by the actor (not by an exploring prefix),
@@ -174,9 +175,18 @@ class Trainer:
         while not env.done.all():
             live = torch.from_numpy(~env.done)
             ot = obs_tensors(self._view(obs), self.cfg.team_distance)
-            logits = self.actor(*actor_args(ot))
-            probs = torch.softmax(logits, -1)
-            B, N, A = probs.shape
+            # the actor runs on the distinct states of the unfinished episodes only; a finished
+            # episode's action is ignored, so it gets 'stay' (the draws below do not depend on
+            # the rows' probabilities, only on the tensor's shape)
+            B, N, A = ot['action_mask'].shape
+            run = np.flatnonzero(~env.done)
+            groups = distinct_states(take_episodes(obs, run))
+            rows = torch.from_numpy(run if groups is None else run[groups[0]])
+            logits = self.actor(*actor_args({k: v[rows] for k, v in ot.items()}))
+            probs = torch.zeros(B, N, A)
+            probs[..., 0] = 1.0
+            probs[torch.from_numpy(run)] = torch.softmax(logits, -1) if groups is None \
+                else torch.softmax(logits, -1)[torch.from_numpy(groups[1])]
             explore = torch.from_numpy(prefix > len(steps))            # [B] still in the random prefix
             if explore.any():
                 probs = torch.where(explore[:, None, None], self._explore_probs(obs, goals, probs), probs)
