@@ -198,12 +198,13 @@ def eval_command_time(omp_threads: str = '') -> dict:
             'wall_s': wall, 'evaluator_s': out['seconds'], 'mean_capture_time': out['mean_capture_time']}
 
 
-def speed_targets(updates: int) -> dict:
+def speed_targets(updates: int, command: str = '', describe: str = '') -> dict:
     """The three numbers of issue 13: s per training update (simple_case, office N = 2) and the wall
     time of the 10,000-episode simple-case evaluation command (as given / with 1 OpenMP thread)."""
     import stage_planner
     cfg_dir = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'config')
-    out = {'package': os.path.dirname(os.path.abspath(stage_planner.__file__)), 'machine': machine()}
+    out = {'package': os.path.dirname(os.path.abspath(stage_planner.__file__)), 'machine': machine(),
+           'command': command, 'describe': describe}
     for m, yml in (('simple_case', 'train_simple_case.yaml'), ('office', 'bench_train.yaml')):
         r = trainer_throughput(m, updates, os.path.join(cfg_dir, yml))
         print(f'target train {m}: {r["s_per_update"]:.3f} s/update', file=sys.stderr, flush=True)
@@ -410,19 +411,22 @@ def write_md(res: dict, path: str) -> None:
                  f'(searched `{res["cards_glob"]}`).')
     L += ['', f'## (b) Actor inference latency, B = 1, {res["latency"][0]["robots"] if res["latency"] else "?"} '
           'robots, untrained default actor (ms)', '',
-          '| nodes | edges | threads | observation median / p99 | actor median / p99 | total median / p99 |',
-          '|---|---|---|---|---|---|']
+          '| nodes | edges | threads | observation median / p99 | actor median / p99 | total median / p99 |'
+          + (' previous total median |' if (res.get('previous') or {}).get('latency') else ''),
+          '|---|---|---|---|---|---|' + ('---|' if (res.get('previous') or {}).get('latency') else '')]
+    prev_lat = {(r['n'], r['threads']): r for r in (res.get('previous') or {}).get('latency') or []}
     for r in res['latency']:
+        p = prev_lat.get((r['n'], r['threads']))
         L.append(f'| {r["n"]} | {r["edges"]} | {r["threads"]} | {r["observation"]["median_ms"]:.2f} / '
                  f'{r["observation"]["p99_ms"]:.2f} | {r["actor"]["median_ms"]:.2f} / {r["actor"]["p99_ms"]:.2f} | '
-                 f'{r["total"]["median_ms"]:.2f} / {r["total"]["p99_ms"]:.2f} |')
+                 f'{r["total"]["median_ms"]:.2f} / {r["total"]["p99_ms"]:.2f} |'
+                 + (f' {p["total"]["median_ms"]:.2f} |' if p else (' - |' if prev_lat else '')))
     big = [r for r in res['latency'] if r['n'] == 2000]
     if big:
         ok = all(r['total']['median_ms'] <= 50 for r in big)
         L += ['', f'Target (median <= 50 ms at 2,000 nodes, observation + actor): '
               f'**{"met" if ok else "NOT met"}** ('
               + ', '.join(f'{r["threads"]} thread(s): {r["total"]["median_ms"]:.1f} ms' for r in big) + ').']
-    L += targets_md(res.get('targets') or {})
     L += ['', '## (c) sim_bridge real-time factor, 5 robots', '']
     s = res['sim']
     if s.get('measured'):
@@ -433,6 +437,7 @@ def write_md(res: dict, path: str) -> None:
                  'is measured by `scripts/bench_sim_rtf.py`: `sim_rtf.md`.')
     else:
         L.append(f'- not measured: {s.get("reason")}')
+    L += targets_md(res.get('targets') or {})
     with open(path, 'w') as f:
         f.write('\n'.join(L) + '\n')
 
@@ -459,14 +464,18 @@ def targets_md(t: dict) -> List[str]:
             vals.append('-' if v is None else f'{v:.2f} s' + (f' (median {t[r][key]["median_s_per_update"]:.2f})'
                                                                if 'median_s_per_update' in t[r][key] else ''))
         L.append(f'| {what} | <= {goal} s | ' + ' | '.join(vals) + ' |')
+    L.append('')
     for r in runs:
         m = t[r].get('machine') or {}
         ev = t[r].get('eval_simple_case_10k') or {}
-        L.append('')
-        L.append(f'- {r}: package `{t[r].get("package")}`, load average at start {m.get("loadavg")}, mean capture '
-                 f'time of the evaluation {ev.get("mean_capture_time")}, evaluator seconds (as given / 1 thread) '
+        L.append(f'- {r}: {t[r].get("describe") or "package"} (`{t[r].get("package")}`), `{t[r].get("command")}`; '
+                 f'load average at start {m.get("loadavg")}; mean capture time of the evaluation '
+                 f'{ev.get("mean_capture_time")}; evaluator seconds (as given / 1 thread) '
                  f'{ev.get("evaluator_s", float("nan")):.2f} / '
                  f'{(t[r].get("eval_simple_case_10k_1thread") or {}).get("evaluator_s", float("nan")):.2f}')
+    L += ['', 'Without `OMP_NUM_THREADS` torch runs 2 intra-op threads on this 2-core machine; while other jobs '
+          'keep the second core busy, every multi-threaded op waits for it, which dominates small forwards '
+          '(the evaluator after de-duplication, B = 1 latency with 2 threads in (b)).']
     return L
 
 
@@ -487,6 +496,8 @@ def main(argv=None) -> int:
     ap.add_argument('--label', choices=['before', 'after'], default='after',
                     help='targets: store the numbers as the reference (before) or the current run (after)')
     ap.add_argument('--target-updates', type=int, default=5, help='targets: training updates timed per map')
+    ap.add_argument('--describe', default='', help='targets: what code was measured (shown in the report)')
+    ap.add_argument('--report-only', action='store_true', help='rewrite speed.md from the existing speed.json')
     ap.add_argument('--quick', action='store_true', help='tiny run (tests): B=16, 5 steps, sizes 17 70, 5 reps')
     ap.error = lambda msg: (_ for _ in ()).throw(UsageError(msg))
     try:
@@ -506,6 +517,14 @@ def main(argv=None) -> int:
     except UsageError as e:
         print(f'bench_speed.py: error: {e}', file=sys.stderr)
         return 2
+    if a.report_only:
+        path = os.path.join(a.out, 'speed.json')
+        if not os.path.isfile(path):
+            print(f'bench_speed.py: error: --report-only: {path} does not exist', file=sys.stderr)
+            return 2
+        with open(path) as f:
+            write_md(json.load(f), os.path.join(a.out, 'speed.md'))
+        return 0
     import torch
     command = 'python scripts/bench_speed.py ' + ' '.join(shlex.quote(x) for x in (sys.argv[1:] if argv is None else argv))
     res = {'command': command, 'machine': machine(), 'cards_glob': os.path.relpath(a.cards, REPO)}
@@ -517,8 +536,8 @@ def main(argv=None) -> int:
         for k in ('throughput', 'trainer', 'time_to_quality', 'latency', 'sim', 'targets', 'previous'):
             if k in prev:
                 res[k] = prev[k]
-        for k in ('throughput', 'trainer'):     # re-measured parts keep the replaced numbers beside them
-            if 'throughput' in parts and k in prev:
+        for k, part in (('throughput', 'throughput'), ('trainer', 'throughput'), ('latency', 'latency')):
+            if part in parts and k in prev:     # re-measured parts keep the replaced numbers beside them
                 res.setdefault('previous', {})[k] = prev[k]
         res['command'] = prev.get('command', '') + ' ; then ' + command
         res['machine_previous_parts'] = prev.get('machine')
@@ -552,7 +571,9 @@ def main(argv=None) -> int:
                 res['latency'].append(r)
         torch.set_num_threads(1)
     if 'targets' in parts:
-        res.setdefault('targets', {})[a.label] = speed_targets(a.target_updates)
+        res.setdefault('targets', {})[a.label] = speed_targets(
+            a.target_updates, ('PYTHONPATH=' + os.environ['PYTHONPATH'] + ' ' if os.environ.get('PYTHONPATH') else '')
+            + command, a.describe)
     if 'sim' in parts:
         res['sim'] = sim_rtf(episodes=1 if a.quick else 3)
         print(f'sim: {res["sim"].get("real_time_factor", res["sim"].get("reason"))}', file=sys.stderr)

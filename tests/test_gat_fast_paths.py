@@ -138,13 +138,14 @@ def _lr_adj(B, n, M, seed):
 
 @pytest.mark.parametrize('flags', [{}, {'long_range': False}, {'bi_scale': False}])
 @pytest.mark.parametrize('tiled', [False, True])
-def test_encoder_query_equals_full_output_gathered(flags, tiled):
+@pytest.mark.parametrize('density', [0.2, 0.6])     # 0.6: the local stack needs its whole input, the long-range one not
+def test_encoder_query_equals_full_output_gathered(flags, tiled, density):
     torch.manual_seed(11)
-    Ba, G, n, M, K = 150, 2, 12, 3, 5         # 300 graphs of 12 nodes: the edge-list path
+    Ba, G, n, M, K = 150, 2, 12, 3, 3         # 300 graphs of 12 nodes: the edge-list path
     enc = BiScaleEncoder(EncoderConfig(in_dim=6, hidden=8, heads=2, **flags))
     if flags.get('bi_scale', True):
         assert enc.local.layers[0].auto_sparse(Ba * G, n)
-    adj = _rand_adj(Ba, n, 0.2, 12, self_loops=False)
+    adj = _rand_adj(Ba, n, density, 12, self_loops=False)
     lr = _lr_adj(Ba, n, M, 13)
     x = torch.randn(Ba * G, n, 6, requires_grad=True)
     query = torch.randint(0, n, (Ba * G, K), generator=torch.Generator().manual_seed(14))

@@ -15,6 +15,8 @@ import json
 import sys
 from typing import List, Optional
 
+import torch
+
 from topo_map.loader import MapError, add_override_args, load_map, overrides_from_args
 
 from stage_planner.cli.common import OneLineParser, common_passable_prob, fail, passable_probs
@@ -36,7 +38,9 @@ def build_parser() -> OneLineParser:
     who.add_argument('--baseline', metavar='NAME', help=f'planner: {", ".join(planner_names())}')
     ap.add_argument('--episodes', type=int, default=1000, help='number of episodes (default 1000)')
     ap.add_argument('--seed', type=int, default=0, help='evaluation seed: batch j replays Scenario(seed*1000+j)')
-    ap.add_argument('--batch', type=int, default=DEFAULT_BATCH, help=f'episodes per batch (default {DEFAULT_BATCH})')
+    ap.add_argument('--batch', type=int, default=None,
+                    help=f'episodes per batch (default: the smaller of {DEFAULT_BATCH} and --episodes)')
+    ap.add_argument('--threads', type=int, default=1, help='torch threads (default 1: one core per evaluation)')
     ap.add_argument('--sample', action='store_true', help='sample actions instead of greedy')
     ap.add_argument('--swap-capture', action='store_true', help='also count robot/target edge swaps')
     ap.add_argument('--json', action='store_true', help='print one JSON object')
@@ -56,9 +60,12 @@ def milp_config(args) -> MilpConfig:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
-    for name in ('episodes', 'batch'):
+    if args.batch is None:
+        args.batch = min(DEFAULT_BATCH, max(1, args.episodes))
+    for name in ('episodes', 'batch', 'threads'):
         if getattr(args, name) < 1:
             return fail('stage-eval', f'--{name} must be >= 1, got {getattr(args, name)}')
+    torch.set_num_threads(args.threads)
     try:
         topo = load_map(args.map, overrides_from_args(args))
     except MapError as e:

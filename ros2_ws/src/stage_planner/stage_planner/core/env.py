@@ -269,10 +269,6 @@ class TeamKnowledge:
                             [e for e, _ in reveals], [ok for _, ok in reveals])
         return [(e, ok) for _, e, ok in ch]
 
-    def pending_reveals(self) -> np.ndarray:
-        """Edge rows the reveal rule says are visible now but still UNKNOWN."""
-        return np.flatnonzero(self.k.reveal_candidates()[0])
-
     def observation(self) -> Obs:
         return self.k.observation()
 

@@ -37,7 +37,7 @@ def evaluate(topo: TopoMap, policy: Policy, episodes: int = 1000, seed: int = 0,
     for name, v in (('episodes', episodes), ('batch', batch)):
         if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < 1:
             raise ValueError(f'{name} must be an integer >= 1, got {v!r}')
-    B = int(min(batch, episodes))
+    B = int(batch)   # full-size batches even for fewer episodes: K episodes are the list's first K
     n_batches = -(-int(episodes) // B)
     if n_batches > MAX_BATCHES:
         raise ValueError(f'{episodes} episodes in batches of {B} need {n_batches} batches (max {MAX_BATCHES}): '

@@ -28,6 +28,7 @@ Shapes:
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
 
 import torch
@@ -39,7 +40,7 @@ from stage_planner.learning.gat import GATLayer, cached_edge_index, row_index, t
 
 class _ELU(torch.autograd.Function):
     """ELU (alpha 1) as ``max(x, exp(min(x, 0)) - 1)``: ``e^x >= 1 + x``, so the max is x for x > 0 and
-    ``e^x - 1`` otherwise. torch's ELU evaluates expm1, which is not vectorised on CPU (~2.5x slower);
+    ``e^x - 1`` otherwise. torch's ELU evaluates expm1, which is not vectorised on CPU, exp is;
     ``exp - 1`` differs from it by < 1e-7 (absolute) near 0."""
 
     @staticmethod
@@ -101,36 +102,70 @@ class _GATStack(nn.Module):
     def forward(self, h: torch.Tensor, adj: torch.Tensor, self_loops: bool = True, tiled: bool = False,
                 nodes: torch.Tensor | None = None) -> torch.Tensor:
         """``h [B, n, hidden]`` -> ``[B, n, hidden]``, or ``[U, hidden]`` at ``nodes [U]`` (flat ids
-        ``b * n + v``). With ``nodes`` on the edge-list path the last two layers run only where they
-        are read: the last at ``nodes``, the one before at their in-neighbours (:func:`tree_index`)
-        when those are fewer than the batch's nodes. ``self_loops``: every node also attends to
-        itself (added here, ``adj`` is not copied). ``tiled``: graph b uses adjacency ``b % B_a``."""
+        ``b * n + v``). ``self_loops``: every node also attends to itself (added here, ``adj`` is not
+        copied). ``tiled``: graph b uses adjacency ``b % B_a``. See :meth:`plan` for how the output
+        at ``nodes`` is computed on the edge-list path."""
+        B, n = h.shape[0], adj.shape[-1]
+        plan = self.plan(B, adj, self_loops, tiled, nodes) if nodes is not None else None
+        if plan is not None:
+            return self.run(h.reshape(B * n, -1), plan)
+        return self.whole(h, adj, self_loops, tiled, nodes)
+
+    def whole(self, h: torch.Tensor, adj: torch.Tensor, self_loops: bool = True, tiled: bool = False,
+              nodes: torch.Tensor | None = None) -> torch.Tensor:
+        """:meth:`forward` on the whole input (all layers at all nodes, but the last at ``nodes``)."""
         L = len(self.layers)
-        B, n, Ba = h.shape[0], adj.shape[-1], adj.shape[0]
+        B, n = h.shape[0], adj.shape[-1]
         if not L or not self.layers[0].auto_sparse(B, n):
             a = _with_self_loops(adj) if self_loops and L else adj
             for layer in self.layers:
                 h = h + elu(layer(h, a, sparse=False, tiled=tiled))
             return h if nodes is None else h.reshape(B * n, -1).index_select(0, nodes)
-        # one edge list for all layers, shared by every model that reads this adjacency tensor
-        # (cached_edge_index); with tiled copies it covers one copy only
-        edges = cached_edge_index(adj, 1 if tiled else B // Ba, self.heads, self_loops)
-        copies = B // edges.graphs
-        for layer in (self.layers if nodes is None else self.layers[:L - 2]):
+        edges = self._edges(B, adj, self_loops, tiled)
+        for layer in (self.layers if nodes is None else self.layers[:-1]):
             h = h + elu(layer(h, adj, edges=edges))
         if nodes is None:
             return h
         flat = h.reshape(B * n, -1)
-        if L >= 2:
-            tree = tree_index(edges, nodes, copies) if self_loops else None
-            if tree is not None and tree[0].numel() < 0.75 * B * n:
-                sources, first, second, own = tree
-                h1 = flat.index_select(0, sources) + elu(self.layers[-2].attend(flat.unsqueeze(0), first)[0])
-                out = self.layers[-1].attend(h1.unsqueeze(0), second)[0]
-                return h1.index_select(0, own) + elu(out)
-            flat = flat + elu(self.layers[-2](h, adj, edges=edges).reshape(B * n, -1))
-        out = self.layers[-1].attend(flat.unsqueeze(0), row_index(edges, nodes, copies))[0]
+        out = self.layers[-1].attend(flat.unsqueeze(0), row_index(edges, nodes, B // edges.graphs))[0]
         return flat.index_select(0, nodes) + elu(out)
+
+    def _edges(self, B: int, adj: torch.Tensor, self_loops: bool, tiled: bool):
+        # one edge list for all layers, shared by every model that reads this adjacency tensor
+        # (cached_edge_index); with tiled copies it covers one copy only
+        return cached_edge_index(adj, 1 if tiled else B // adj.shape[0], self.heads, self_loops)
+
+    def plan(self, B: int, adj: torch.Tensor, self_loops: bool, tiled: bool, nodes: torch.Tensor):
+        """How the output at ``nodes`` is computed from the input nodes it depends on only (edge-list
+        path, at most two layers): the last layer at ``nodes``, the one before (if any) at their
+        in-neighbours (:func:`tree_index`) when those are fewer than the batch's nodes. ``reads`` =
+        the input nodes needed. None: the stack needs its whole input."""
+        L, n = len(self.layers), adj.shape[-1]
+        if not L or L > 2 or not self.layers[0].auto_sparse(B, n):
+            return None
+        edges = self._edges(B, adj, self_loops, tiled)
+        copies = B // edges.graphs
+        if L == 1:
+            ri = row_index(edges, nodes, copies)
+            return {'nodes': nodes, 'row': ri, 'reads': ri.inputs}
+        tree = tree_index(edges, nodes, copies) if self_loops else None
+        if tree is None or tree[0].numel() >= 0.75 * B * n:
+            return None
+        sources, first, second, own = tree
+        return {'sources': sources, 'first': first, 'second': second, 'own': own, 'reads': first.inputs}
+
+    def run(self, table: torch.Tensor, plan: dict, lookup=None) -> torch.Tensor:
+        """The stack's output ``[U, hidden]`` by ``plan``; ``table [R, hidden]`` holds the input nodes,
+        ``lookup(ids)`` gives the table rows of input node ids (default: the ids themselves)."""
+        look = (lambda ids: ids) if lookup is None else lookup
+        if 'row' in plan:
+            ri = plan['row']
+            out = self.layers[0].attend(table.unsqueeze(0), dataclasses.replace(ri, inputs=look(ri.inputs)))[0]
+            return table.index_select(0, look(plan['nodes'])) + elu(out)
+        first = dataclasses.replace(plan['first'], inputs=look(plan['first'].inputs))
+        h1 = table.index_select(0, look(plan['sources'])) + elu(self.layers[0].attend(table.unsqueeze(0), first)[0])
+        out = self.layers[1].attend(h1.unsqueeze(0), plan['second'])[0]
+        return h1.index_select(0, plan['own']) + elu(out)
 
 
 def _with_self_loops(adj: torch.Tensor) -> torch.Tensor:
@@ -165,9 +200,11 @@ class BiScaleEncoder(nn.Module):
         full output gathered there, computed where it is read: each distinct query node once, the
         last GAT layers at the query nodes and their in-neighbours). ``tiled``: graph b uses
         adjacency ``b % B_a``, see :class:`GATLayer`."""
-        h0 = self.inp(x)                                       # [B, n, H]
         cfg = self.cfg
-        B, n, H = h0.shape
+        B, n, _ = x.shape
+        H = cfg.hidden
+        # h0 = inp(x) [B, n, H]; with a query, where it is read only
+        h0 = self.inp(x) if query is None else None
         if query is None:
             nodes = None
         else:                                                  # distinct (graph, node) pairs
@@ -185,21 +222,59 @@ class BiScaleEncoder(nn.Module):
             return (out, parts) if return_parts else out
 
         if not cfg.bi_scale:
-            return finish(self.norm(self.mlp(h0 if nodes is None else h0.reshape(B * n, H)[nodes])), {})
-        h_loc = self.local(h0, adj, tiled=tiled, nodes=nodes)
+            return finish(self.norm(self.mlp(h0 if nodes is None else self.inp(x.reshape(B * n, -1)[nodes]))), {})
+        if lr_adj is None and cfg.long_range:
+            raise ValueError('long_range encoder needs lr_adj')
+        M = lr_adj.shape[-1] - n if cfg.long_range else 0
+        lr_nodes = None if nodes is None else nodes + torch.div(nodes, n, rounding_mode='floor') * M
+        plan_l = plan_r = None
+        if nodes is not None:
+            plan_l = self.local.plan(B, adj, True, tiled, nodes)
+            plan_r = self.lr.plan(B, lr_adj, True, tiled, lr_nodes) if cfg.long_range else {'reads': nodes[:0]}
+        if plan_l is not None and plan_r is not None:
+            # every stack reads a few nodes only: embed just those (h0 of the others is never used)
+            h_loc, h_lr = self._sparse_stacks(x, (plan_l, plan_r), n, M)
+        else:
+            h0 = self.inp(x) if h0 is None else h0
+            h_loc = self.local.run(h0.reshape(B * n, H), plan_l) if plan_l is not None else \
+                self.local.whole(h0, adj, tiled=tiled, nodes=nodes)
+            if cfg.long_range:
+                lr_in = torch.cat([h0, self.mediator.expand(B, M, H)], dim=1)
+                h_lr = self.lr.run(lr_in.reshape(B * (n + M), H), plan_r) if plan_r is not None else \
+                    self.lr.whole(lr_in, lr_adj, tiled=tiled, nodes=lr_nodes)
+                if nodes is None:
+                    h_lr = h_lr[:, :n]
         if not cfg.long_range:
             return finish(self.norm(h_loc), {'h_loc': h_loc})
-        if lr_adj is None:
-            raise ValueError('long_range encoder needs lr_adj')
-        M = lr_adj.shape[-1] - n
-        med = self.mediator.expand(B, M, H)
-        lr_nodes = None if nodes is None else nodes + torch.div(nodes, n, rounding_mode='floor') * M
-        h_lr = self.lr(torch.cat([h0, med], dim=1), lr_adj, tiled=tiled, nodes=lr_nodes)
-        if nodes is None:
-            h_lr = h_lr[:, :n]
         kappa = torch.sigmoid(self.gate(torch.cat([h_loc, h_lr], dim=-1)))   # [B, n, 1] or [U, 1]
         out = self.norm((1 - kappa) * h_loc + kappa * h_lr)
         return finish(out, {'h_loc': h_loc, 'h_lr': h_lr, 'kappa': kappa})
+
+    def _sparse_stacks(self, x: torch.Tensor, plans, n: int, M: int):
+        """``(h_loc, h_lr)`` at the query nodes from the plans of both stacks (:meth:`_GATStack.plan`):
+        the input embedding is computed at the nodes they read only; the long-range graph's
+        mediators (node ids ``>= n`` of each graph) all read the one mediator embedding."""
+        B = x.shape[0]
+        plan_l, plan_r = plans
+        lr_reads = plan_r['reads'].long()
+        g, v = torch.div(lr_reads, n + M, rounding_mode='floor'), lr_reads % (n + M)
+        used = torch.zeros(B * n, dtype=torch.bool)
+        used[plan_l['reads'].long()] = True
+        used[(g * n + v)[v < n]] = True
+        rows = used.nonzero().squeeze(1)
+        slot = torch.empty(B * n, dtype=torch.long)
+        slot[rows] = torch.arange(rows.numel())
+        h0 = self.inp(x.reshape(B * n, -1).index_select(0, rows))          # [R, H] the nodes read
+        h_loc = self.local.run(h0, plan_l, lambda ids: slot.index_select(0, ids.long()))
+        if not self.cfg.long_range:
+            return h_loc, None
+        table = torch.cat([h0, self.mediator.unsqueeze(0)])               # row R: every mediator
+
+        def lookup(ids):
+            ids = ids.long()
+            gi, vi = torch.div(ids, n + M, rounding_mode='floor'), ids % (n + M)
+            return torch.where(vi < n, slot.index_select(0, gi * n + vi.clamp(max=n - 1)), rows.numel())
+        return h_loc, self.lr.run(table, plan_r, lookup)
 
 
 class TimeEmbedding(nn.Module):

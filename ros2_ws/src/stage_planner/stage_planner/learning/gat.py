@@ -6,13 +6,15 @@ of each destination node, heads concatenated or averaged), batched over a boolea
 
 * dense: the ``[B, H, n, n]`` score tensor, a masked softmax and one batched matmul. Few, large
   ops: the fastest for small batches of small graphs (one decision of the planner node).
-* edge list (:class:`EdgeIndex`): the nonzeros of ``adj`` as one CSR matrix over the whole batch,
-  row ``(graph, dst node, head)``. The softmax runs over the CSR entries and the aggregation
-  ``sum_src alpha * z_src`` is one sparse-dense matmul (``torch.sparse_csr_tensor @ z``), so the
-  ``[E, H, C]`` message tensor of a gather / scatter formulation is never materialised; its
-  backward (:class:`_EdgeSoftmaxAggregate`) is a matmul with the transposed CSR (w.r.t. z) and a
-  sampled dense-dense product ``torch.sparse.sampled_addmm`` (w.r.t. the attention weights).
-  The cost grows with the number of edges, not with n^2.
+* edge list (:class:`EdgeIndex`): the nonzeros of ``adj`` as one CSR matrix over the batch, rows
+  and columns on the node-head grid. The softmax runs over the CSR entries and the aggregation
+  ``sum_src alpha * z_src`` is one sparse-dense matmul, so the ``[E, H, C]`` message tensor of a
+  gather / scatter formulation is never materialised; its backward (:class:`_EdgeAttention`) is
+  a matmul with the transposed CSR (w.r.t. z) and a sampled dense-dense product
+  ``torch.sparse.sampled_addmm`` (w.r.t. the attention weights). The cost grows with the number
+  of edges, not with n^2. Indices for a few output nodes only (:func:`row_index`,
+  :func:`tree_index`) let a caller that reads a handful of nodes per graph (the actor and the
+  critic) compute the last layers only where they are read.
 
 :meth:`GATLayer.auto_sparse` picks the edge list once the dense score tensor (``B n^2`` per head)
 exceeds one graph of ``sparse_threshold = 200`` nodes: large graphs at inference, and the training
@@ -23,8 +25,8 @@ Shapes:
     x:   ``[B, n, F_in]``  node features (B = number of graphs).
     adj: ``[B_a, n, n]`` bool, ``adj[b, dst, src]`` = edge src -> dst (include self loops if a
          node should attend to itself). ``B`` must be a multiple of ``B_a``: graph ``b`` uses
-         adjacency ``b // (B // B_a)`` (lets all robots of one episode share one adjacency
-         without copying it).
+         adjacency ``b // (B // B_a)``, or ``b % B_a`` with ``tiled=True`` (lets all robots of one
+         episode share one adjacency without copying it).
     out: ``[B, n, heads * out_ch]`` if ``concat`` else ``[B, n, out_ch]``. A node with no
          in-neighbour gets the bias only (zero message).
 """
@@ -42,7 +44,7 @@ from torch import nn
 import torch.nn.functional as F
 
 NEG = -1e9   # finite "minus infinity": keeps softmax NaN-free for rows without neighbours
-TINY = 1e-30  # a softmax denominator below this means the shifted logits underflowed (see _EdgeSoftmaxAggregate)
+TINY = 1e-30  # a softmax denominator below this means the shifted logits underflowed (see _EdgeAttention)
 
 
 # --------------------------------------------------------------------------- edge-list structure
@@ -114,8 +116,6 @@ def edge_index(adj: torch.Tensor, G: int = 1, H: int = 1, self_loops: bool = Fal
     with torch.no_grad():
         a = adj.bool()
         Ba, n, _ = a.shape
-        if Ba * G * n * n * H >= 2 ** 31:
-            raise ValueError(f'edge_index: {Ba * G} graphs of {n} nodes x {H} heads overflow int32 indices')
         union = a.any(0)
         if self_loops:
             union |= torch.eye(n, dtype=torch.bool, device=a.device)
@@ -127,6 +127,8 @@ def edge_index(adj: torch.Tensor, G: int = 1, H: int = 1, self_loops: bool = Fal
         fe = present.nonzero(as_tuple=True)[1]
         p32 = present.to(IDX)
         deg = torch.zeros(Ba, n, dtype=IDX).index_add_(1, ud, p32)
+        if max(Ba * G * n, fe.numel() * G) * H >= 2 ** 31:
+            raise ValueError(f'edge_index: {Ba * G} graphs of {n} nodes x {H} heads overflow int32 indices')
         crow, row, base = _expand_rows(deg, G, H)
         col = row + ((us - ud).index_select(0, fe) * H).index_select(0, base)
         # the transpose: union edges sorted by (src, dst), the same scheme with out-degrees
@@ -225,7 +227,7 @@ def tree_index(ei: EdgeIndex, nodes: torch.Tensor, copies: int = 1):
     return sources, first, second, own
 
 
-_CACHE: list = []          # [(meta, weakref to adj, adj._version or None, copy of adj or None, EdgeIndex)]
+_CACHE: list = []   # [(meta, built under inference_mode, weakref to adj, adj._version, copy of adj, EdgeIndex)]
 _CACHE_SIZE = 6
 _COMPARE_MAX = 1 << 22     # compare contents (not only identity) of adjacencies up to this many entries
 _CACHE_LOCK = threading.Lock()
@@ -281,7 +283,7 @@ class _EdgeAttention(torch.autograd.Function):
     underflow, and on the other indices, the exact row max is used. The aggregation is one CSR
     matmul per copy; its backward is a matmul with the transposed CSR (w.r.t. z) and
     ``sampled_addmm`` (w.r.t. the weights). Index ops run on dim 0 (``index_add_`` on another dim
-    is ~20x slower on CPU).
+    falls back to a generic, much slower CPU kernel).
     """
 
     @staticmethod
@@ -446,6 +448,7 @@ class GATLayer(nn.Module):
         """``[2H, F_in]``: ``x @ W.T`` gives ``(a_src, a_dst)`` directly (each is linear in x: ``a = (x W_h^T) . att_h``)."""
         w = self.lin.weight.view(self.heads, self.out_ch, -1)
         return torch.cat([torch.einsum('hcf,hc->hf', w, self.att_src), torch.einsum('hcf,hc->hf', w, self.att_dst)])
+
 
 def path_graph_adj(n: int, batch: int = 1) -> torch.Tensor:
     """``[batch, n, n]`` bool adjacency of a path 0-1-...-(n-1) plus a chord every 7 nodes and

@@ -42,19 +42,6 @@ def max_edge_length(positions: np.ndarray, pairs: np.ndarray) -> float:
     return float(np.max(np.hypot(d[:, 0], d[:, 1])))
 
 
-def at_node(positions: np.ndarray, node: int, x: float, y: float, radius: float) -> bool:
-    """True if (x, y) is within ``radius`` of dense node ``node``."""
-    px, py = positions[node]
-    return math.hypot(px - x, py - y) <= radius
-
-
-def nearest_node(positions: np.ndarray, x: float, y: float) -> tuple:
-    """(dense index, distance) of the node nearest to (x, y)."""
-    d = np.hypot(positions[:, 0] - x, positions[:, 1] - y)
-    k = int(np.argmin(d))
-    return k, float(d[k])
-
-
 def edge_yaw(positions: np.ndarray, a: int, b: int) -> float:
     """Heading (rad, ROS/Nav2 convention: atan2(dy, dx)) of travel from node a to node b."""
     dx, dy = positions[b] - positions[a]

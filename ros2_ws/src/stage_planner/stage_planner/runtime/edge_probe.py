@@ -38,13 +38,3 @@ class TopicEdgeProbe(EdgeProbe):
 
     def lookup(self, edge: int) -> Optional[EdgeStatus]:
         return self._latest.get(int(edge))
-
-
-class TruthEdgeProbe(EdgeProbe):
-    """Ground truth (``[E]`` bool passable): for the pure tests and the benchmark."""
-
-    def __init__(self, truth):
-        self.truth = list(truth)
-
-    def lookup(self, edge: int) -> Optional[EdgeStatus]:
-        return EdgeStatus.PASSABLE if self.truth[edge] else EdgeStatus.BLOCKED
