@@ -41,9 +41,7 @@ def test_features_match_brute_force(office_obs):
     af = co.actor_features(ad, bel)
     jf = co.joint_features(ad, bel, actions)
     cf = co.counterfactual_features(ad, bel, actions)
-    combos = torch.cartesian_prod(*[torch.arange(A)] * N)[:7]
-    kf = co.combo_features(ad, bel, combos)
-    assert af.shape == (B, N, A, 2) and jf.shape == (B, 2) and cf.shape == (B, N, A, 2) and kf.shape == (B, 7, 2)
+    assert af.shape == (B, N, A, 2) and jf.shape == (B, 2) and cf.shape == (B, N, A, 2)
     for b in range(B):
         pos = list(obs.positions[b])
         nxt = [obs.action_nodes[b, i, actions[b, i]] for i in range(N)]
@@ -55,9 +53,6 @@ def test_features_match_brute_force(office_obs):
                     _team(obs, b, [mine] + [pos[j] for j in range(N) if j != i], c), abs=1e-5)
                 assert float(cf[b, i, a, c]) == pytest.approx(
                     _team(obs, b, [mine] + [nxt[j] for j in range(N) if j != i], c), abs=1e-5)
-            for k, combo in enumerate(combos.tolist()):
-                nodes = [obs.action_nodes[b, i, combo[i]] for i in range(N)]
-                assert float(kf[b, k, c]) == pytest.approx(_team(obs, b, nodes, c), abs=1e-5)
     # the counterfactual row of the taken slot is the joint feature
     taken = cf.gather(2, actions.view(B, N, 1, 1).expand(B, N, 1, 2)).squeeze(2)
     assert torch.allclose(taken, jf.unsqueeze(1).expand(B, N, 2), atol=1e-6)

@@ -16,7 +16,6 @@ Shapes (B episodes, N robots, A action slots, n nodes, C joint actions):
     actor:   :func:`actor_features`   -> [B, N, A, 2]  robot i moves to slot a, teammates stay
     critic:  :func:`joint_features`   -> [B, 2]        the joint action taken
              :func:`counterfactual_features` -> [B, N, A, 2]  robot i's slot replaced by a
-             :func:`combo_features`   -> [B, C, 2]     every joint action of ``combos [C, N]``
 """
 from __future__ import annotations
 
@@ -75,10 +74,3 @@ def counterfactual_features(act_dist: torch.Tensor, belief: torch.Tensor, action
     """``[B, N, A, 2]``: robot i takes slot a, teammates keep their slots in ``actions``."""
     others = _others_min(_chosen(act_dist, actions)).unsqueeze(2)   # [B, N, 1, n, 2]
     return _expect(belief, torch.minimum(act_dist, others))
-
-
-def combo_features(act_dist: torch.Tensor, belief: torch.Tensor, combos: torch.Tensor) -> torch.Tensor:
-    """``[B, C, 2]`` for every joint action in ``combos [C, N]``."""
-    N = act_dist.shape[1]
-    rows = act_dist[:, torch.arange(N).view(1, N), combos]        # [B, C, N, n, 2]
-    return _expect(belief, rows.min(2).values)
