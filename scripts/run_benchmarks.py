@@ -498,8 +498,7 @@ def record_eval_in_cards(rows: List[dict]) -> None:
         if card is None:
             continue
         path = _card_path(r)
-        res = result_of(r['capture_times'], np.asarray(r['capture_times']) < r['horizon'])
-        res.capture_rate = float(r['capture_rate'])
+        res = result_of(r['capture_times'], r['capture_rate'])
         map_args = ['--map', r['map'], '--num-robots', str(r['team_size']), '--horizon', str(r['horizon'])]
         ev = eval_record(res, map_args, ['--policy', r['policy']], r['eval_seed'], r['eval_batch'])
         if card.get('eval') != ev:

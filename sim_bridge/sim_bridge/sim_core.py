@@ -109,7 +109,6 @@ def scenario_from_dict(data, topo, src: str = '<scenario>') -> SimScenario:
     seed = data.get('seed', 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ScenarioError(f'{src}: seed must be an integer >= 0, got {seed!r}')
-    pairs = {tuple(p): k for k, p in enumerate(topo.edge_index_pairs().tolist())}
     vul = topo.vulnerable_mask()
     passable, extra_blocked = {}, []
     for i, e in enumerate(data.get('edges', []) or []):
@@ -118,7 +117,7 @@ def scenario_from_dict(data, topo, src: str = '<scenario>') -> SimScenario:
         ab = e['edge']
         if not (isinstance(ab, list) and len(ab) == 2 and all(isinstance(v, int) and topo.has_node(v) for v in ab)):
             raise ScenarioError(f'{src}: edges[{i}].edge {ab!r} must be two node ids of map {topo.name}')
-        k = pairs.get(tuple(sorted((topo.index(ab[0]), topo.index(ab[1])))))
+        k = topo.edge_row(ab[0], ab[1])
         if k is None:
             raise ScenarioError(f'{src}: edges[{i}]: {ab} is not an edge of map {topo.name}')
         if vul[k]:

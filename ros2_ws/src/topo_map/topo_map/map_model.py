@@ -90,6 +90,12 @@ class TopoMap:
         pairs = [sorted((self.index(a), self.index(b))) for a, b in self.edges]
         return np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
 
+    def edge_row(self, a: int, b: int) -> Optional[int]:
+        """Row of the undirected edge between node ids ``a`` and ``b`` in :meth:`edge_index_pairs`
+        (file order), or None if the map has no such edge."""
+        key = edge_key(a, b)
+        return next((k for k, e in enumerate(self.edges) if edge_key(*e) == key), None)
+
     def vulnerable_mask(self) -> np.ndarray:
         """``[E]`` bool: which rows of :meth:`edge_index_pairs` are vulnerable."""
         return np.asarray([edge_key(a, b) in self.vulnerable for a, b in self.edges], dtype=bool)

@@ -9,7 +9,6 @@ reproduces its ``eval.mean_capture_time`` exactly.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import os
 import sys
@@ -17,7 +16,7 @@ from typing import List, Optional
 
 from topo_map.loader import MapError, ScenarioOverrides, add_override_args, load_map
 
-from stage_planner.cli.common import package_config
+from stage_planner.cli.common import OneLineParser, fail, package_config
 from stage_planner.core.evaluate import DEFAULT_BATCH, eval_record, evaluate
 from stage_planner.learning.checkpoint import save_policy
 from stage_planner.learning.train import train
@@ -28,14 +27,8 @@ DEFAULT_CONFIG = 'train_default.yaml'
 EXACT_MAX_NODES = 40   # the exact DP is tried on small maps only (minutes on OFFICE/MUSEUM)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line on stderr, exit 2 (no usage dump)
-        sys.stderr.write(f'{self.prog}: error: {message}\n')
-        sys.exit(2)
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog='stage-train', description='Train a STAGE actor (and critic) on a map.')
+def build_parser() -> OneLineParser:
+    ap = OneLineParser(prog='stage-train', description='Train a STAGE actor (and critic) on a map.')
     ap.add_argument('--map', help='shipped map name or YAML path (default: the config\'s, simple_case)')
     ap.add_argument('--config', default=None, metavar='FILE.yaml',
                     help='TrainConfig fields (default: the recommended recipe, config/train_default.yaml)')
@@ -114,8 +107,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             raise ConfigError(f'--out: directory {out_dir} does not exist')
         topo = load_map(cfg.map, ScenarioOverrides(cfg.passable_prob, cfg.num_robots, cfg.horizon))
     except (ConfigError, MapError, ValueError) as e:
-        print(f'stage-train: {e}', file=sys.stderr)
-        return 2
+        return fail('stage-train', str(e))
     print('stage-train config: ' + ', '.join(f'{k}={v}' for k, v in cfg.to_dict().items()), file=sys.stderr)
     print(f'stage-train derived: total_episodes={cfg.total_episodes()}, beta {cfg.beta(0):.4g} -> '
           f'{cfg.beta(cfg.updates):.4g}', file=sys.stderr)

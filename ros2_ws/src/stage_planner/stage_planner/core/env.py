@@ -320,12 +320,11 @@ class Scenario:
                  robot_starts: Optional[Sequence[int]] = None, seed: Optional[int] = None) -> 'Scenario':
         """Build from map node ids, e.g. ``Scenario.from_ids(topo, blocked=[(8, 15)], target=10)``."""
         rows = {}
-        pairs = {tuple(p): k for k, p in enumerate(topo.edge_index_pairs().tolist())}
         for edges, ok in ((passable, True), (blocked, False)):
             for a, b in edges:
                 if not (topo.has_node(a) and topo.has_node(b)):
                     raise ValueError(f'scenario: edge ({a}, {b}) names a node not in map {topo.name}')
-                k = pairs.get(tuple(sorted((topo.index(a), topo.index(b)))))
+                k = topo.edge_row(a, b)
                 if k is None:
                     raise ValueError(f'scenario: ({a}, {b}) is not an edge of map {topo.name}')
                 rows[k] = ok

@@ -77,10 +77,9 @@ def eval_record(res: EvalResult, map_args: Sequence[str], who: Sequence[str], se
             'command': eval_command(map_args, who, res.episodes, seed, batch)}
 
 
-def result_of(capture_times, captured, seconds: float = 0.0) -> EvalResult:
-    """An :class:`EvalResult` of stored per-episode outcomes (``[K]`` capture times, ``[K]`` captured)."""
+def result_of(capture_times, capture_rate: float, seconds: float = 0.0) -> EvalResult:
+    """An :class:`EvalResult` of stored outcomes: ``[K]`` capture times and the capture rate."""
     ct = np.asarray(capture_times)
     mean, half = mean_ci95(ct)
-    cap = np.asarray(captured, bool)
-    return EvalResult(mean_capture_time=mean, ci95=half, capture_rate=float(cap.mean()), episodes=len(ct),
-                      seconds=seconds, capture_times=ct, captured=cap)
+    return EvalResult(mean_capture_time=mean, ci95=half, capture_rate=float(capture_rate), episodes=len(ct),
+                      seconds=seconds, capture_times=ct)

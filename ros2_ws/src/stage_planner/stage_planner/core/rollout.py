@@ -136,11 +136,10 @@ def reset_cases(env: SearchEnv, cases: Sequence[Case], seed: Optional[int] = Non
     if env.config.expected_capture:
         raise ValueError('reset_cases: needs an env without expected_capture')
     topo, s = env.topo, env.static
-    pairs = {tuple(p): k for k, p in enumerate(topo.edge_index_pairs().tolist())}
     truth = np.ones((env.B, s.E), bool)
     for b, c in enumerate(cases):
         for (a, q), ok in c.edges:
-            truth[b, pairs[tuple(sorted((topo.index(a), topo.index(q))))]] = ok
+            truth[b, topo.edge_row(a, q)] = ok
     return env.reset(Scenario(episode_passable=truth, seed=seed,
                               episode_targets=[topo.index(c.target) for c in cases]))
 
