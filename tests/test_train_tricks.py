@@ -121,6 +121,7 @@ def test_exploring_prefix_rows(simple):
     ('dagger_rounds', 2, 'dagger_rounds needs imitation_pretrain_steps > 0'),
     ('anchor_kl', -0.1, 'anchor_kl must be >= 0'),
     ('anchor_kl', 0.5, 'anchor_kl needs imitation_pretrain_steps > 0'),
+    ('actor_lr_after_imitation', 0.0, 'actor_lr_after_imitation must be > 0'),
 ])
 def test_trick_fields_validated(field, value, words):
     with pytest.raises(ConfigError, match=words):
@@ -313,3 +314,16 @@ def test_anchor_kl_freezes_the_cloned_actor_and_enters_the_actor_loss(simple):
     assert all('anchor_kl' in st for st in stats) and stats[-1]['anchor_kl'] > 0
     assert all(torch.equal(v, tr.anchor.state_dict()[k]) for k, v in frozen.items())   # the anchor stays
     assert Trainer(TrainConfig(), simple).anchor is None                               # default: off
+
+
+def test_actor_lr_after_imitation_scales_both_actor_groups_once_the_weight_is_zero(simple):
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=4, imitation='optimistic', imitation_updates=2,
+                      critic_warmup=0, lr_actor=3e-4, lr_encoder=1e-3, actor_lr_after_imitation=0.1)
+    assert [cfg.actor_lr_scale(k) for k in range(4)] == [1.0, 1.0, 0.1, 0.1]
+    assert TrainConfig(actor_lr_after_imitation=0.1).actor_lr_scale(5) == 1.0   # no imitation phase: no change
+    tr = Trainer(cfg, simple)
+    tr.update(1)
+    assert [g['lr'] for g in tr.opt_a.param_groups] == [3e-4, 1e-3]
+    tr.update(2)
+    assert [g['lr'] for g in tr.opt_a.param_groups] == pytest.approx([3e-5, 1e-4])
+    assert [g['lr'] for g in tr.opt_c.param_groups] == [1e-3, 1e-3]               # the critic keeps its rates

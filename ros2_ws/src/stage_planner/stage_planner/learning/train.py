@@ -310,6 +310,8 @@ class Trainer:
             f = {kk: v[sel] for kk, v in f.items()}
             y = y[sel]
         beta = cfg.beta(k)
+        for g, base in zip(self.opt_a.param_groups, (cfg.lr_actor, cfg.lr_encoder)):
+            g['lr'] = base * cfg.actor_lr_scale(k)
         logits = self.actor(*actor_args(f))
         logp = torch.log_softmax(logits, -1)                                   # [SB, N, A]
         with torch.no_grad():

@@ -106,6 +106,8 @@ class TrainConfig:
                                       # imitation_pretrain_steps more cloning steps on all rows so far
     anchor_kl: float = 0.0            # weight of KL(pi_cloned || pi) on the rollout states in every actor step after
                                       # behaviour cloning (pi_cloned: a frozen copy of the actor when cloning ended); 0: off
+    actor_lr_after_imitation: float = 1.0  # multiplies the actor's learning rates (head and encoder) from the first update
+                                      # whose imitation weight is 0 (smaller steps once the policy gradient alone moves it); 1: off
     # ---- model
     team_distance: bool = False       # coordination features: the team's expected distance to the target after each
                                       # (own / joint) action, fed to the actor head and to f_phi (stage_planner/coordination.py)
@@ -139,6 +141,12 @@ class TrainConfig:
         if self.imitation is None:
             return 0.0
         return self.imitation_weight * max(0.0, 1.0 - update / max(1, self.imitation_updates))
+
+    def actor_lr_scale(self, update: int) -> float:
+        """Factor on the actor's learning rates at ``update``: ``actor_lr_after_imitation`` once an
+        imitation phase has ended, else 1."""
+        ended = self.imitation is not None and self.imitation_coef(update) == 0.0
+        return self.actor_lr_after_imitation if ended else 1.0
 
     def total_episodes(self) -> int:
         return self.updates * self.batch_episodes
@@ -192,6 +200,7 @@ class TrainConfig:
              "imitation_pretrain_steps needs imitation: milp (the demonstrations it clones)"),
             (self.dagger_rounds >= 0, 'dagger_rounds must be >= 0'),
             (self.anchor_kl >= 0, 'anchor_kl must be >= 0'),
+            (self.actor_lr_after_imitation > 0, 'actor_lr_after_imitation must be > 0'),
             (self.anchor_kl == 0 or self.imitation_pretrain_steps > 0,
              'anchor_kl needs imitation_pretrain_steps > 0 (and imitation: milp): it anchors to the cloned actor'),
             (self.dagger_rounds == 0 or self.imitation_pretrain_steps > 0,
