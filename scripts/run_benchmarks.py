@@ -807,6 +807,7 @@ def run_on_ray(cfg: BenchConfig, todo: List[tuple]):
 
 # --------------------------------------------------------------------------- main
 def main(argv=None) -> int:
+    from stage_planner.learning.checkpoint import CheckpointError
     try:
         cfg, report_only = parse_args(argv)
     except UsageError as e:
@@ -815,18 +816,25 @@ def main(argv=None) -> int:
     command = 'python scripts/run_benchmarks.py ' + ' '.join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     print('run_benchmarks config: ' + json.dumps(dataclasses.asdict(cfg)), file=sys.stderr)
     t0 = time.time()
+    try:   # every existing card is read here, before anything is written
+        todo = [] if report_only else [t for t in tasks_for(cfg) if not is_done(cfg, t)]
+        have = load_raw(cfg)
+    except CheckpointError as e:
+        print(f'run_benchmarks.py: error: {e} (move that policy and its card away to train it again)',
+              file=sys.stderr)
+        return 2
     if not report_only:
         os.makedirs(os.path.join(cfg.out, 'benchmarks_raw'), exist_ok=True)
         with open(os.path.join(cfg.out, 'benchmarks_raw', 'invocations.jsonl'), 'a') as f:
             f.write(json.dumps({'command': command, 'started_utc': time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime()),
                                 'config': dataclasses.asdict(cfg)}) + '\n')
-        todo = [t for t in tasks_for(cfg) if not is_done(cfg, t)]
         print(f'run_benchmarks: {len(todo)} configuration(s) to run, '
               f'{len(tasks_for(cfg)) - len(todo)} already done', file=sys.stderr)
         for t, r in run_all(cfg, todo):
             print(f'  done {t}: {r["mean_capture_time"]:.3f} ({r["total_s"]:.0f} s)', file=sys.stderr, flush=True)
             # a failing configuration raises here, with its traceback: that is a bug, not bad input
-    if not load_raw(cfg):
+        have = load_raw(cfg)
+    if not have:
         print(f'run_benchmarks.py: error: no results in {os.path.join(cfg.out, "benchmarks_raw")} to report',
               file=sys.stderr)
         return 1

@@ -331,3 +331,23 @@ def test_paired_table_differences_episode_by_episode():
     assert milp.startswith('+0.50 +- ') and '(8 pairs)' in milp             # seed 0: 0, seed 1: +1 each
     assert opt.startswith('-1.50 +- ') and '(6 pairs)' in opt
     assert rb.paired_table([row('milp', [1.0])], ['m'], [2]) == []
+
+
+def test_a_corrupt_model_card_is_one_line_and_writes_nothing(tmp_path):
+    """Resuming over a policy whose card is unreadable names the card and changes no file."""
+    out, pol = tmp_path / 'res', tmp_path / 'pol'
+    (pol / 'simple_case').mkdir(parents=True)
+    (pol / 'simple_case' / 'stage_n2_s0.pt').write_bytes(b'PK\x03\x04')
+    (pol / 'simple_case' / 'stage_n2_s0.json').write_text('{"format": ')
+    (out / 'benchmarks_raw').mkdir(parents=True)
+    raw = {'map': 'simple_case', 'team_size': 2, 'method': 'stage', 'seed': 0, 'episodes': 2,
+           'capture_times': [3, 4], 'capture_rate': 1.0, 'mean_capture_time': 3.5, 'total_s': 1.0}
+    (out / 'benchmarks_raw' / 'simple_case_n2_stage_s0.json').write_text(json.dumps(raw))
+    before = sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob('*'))
+    for extra in ([], ['--report-only']):
+        r = main_in_process(_load('run_benchmarks').main, ['--smoke', '--out', str(out), '--policies', str(pol), *extra])
+        rc, err = r.returncode, r.stderr
+        lines = [ln for ln in err.splitlines() if ln.startswith('run_benchmarks.py: error')]
+        assert rc == 2 and len(lines) == 1 and 'stage_n2_s0.json' in lines[0] and 'not valid JSON' in lines[0], err
+        assert 'Traceback' not in err
+    assert sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob('*')) == before
