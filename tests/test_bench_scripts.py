@@ -71,6 +71,17 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
     md = (out / 'benchmarks.md').read_text()
     assert r4.returncode == 0 and 'Left out: 2 learned result(s)' in md and 'simple_case_n2_stage_s0.json' in md
     assert '| 2 | not run |' not in md and 'STAGE |' not in md.split('## simple_case')[1].split('\n')[2]
+    # the committed policies re-evaluated on a fresh episode list, against their rows
+    r5 = main_in_process(_load('check_fresh_seed').main, ['--smoke', '--train-batch', '4', '--out', str(out),
+                                                           '--policies', str(pol), '--fresh-episodes', '30'])
+    assert r5.returncode == 0, r5.stderr[-2000:]
+    fresh = json.loads((out / 'benchmarks_fresh.json').read_text())
+    assert sorted(os.path.basename(k) for k in fresh) == ['stage_n2_s0.pt', 'structure_blind_n2_s0.pt']
+    fmd = (out / 'benchmarks_fresh.md').read_text()
+    assert 'of 2 policies inside' in fmd
+    for ev in fresh.values():
+        assert ev['episodes'] == 30 and ev['seed'] == 4242 and '--seed 4242' in ev['command']
+        assert f'{ev["mean_capture_time"]:.2f} +- {ev["ci95"]:.2f}' in fmd
 
 
 TINY_MAP = """format: stage_topo_map
@@ -351,3 +362,14 @@ def test_a_corrupt_model_card_is_one_line_and_writes_nothing(tmp_path):
         assert rc == 2 and len(lines) == 1 and 'stage_n2_s0.json' in lines[0] and 'not valid JSON' in lines[0], err
         assert 'Traceback' not in err
     assert sorted((p, p.stat().st_mtime_ns) for p in tmp_path.rglob('*')) == before
+
+
+@pytest.mark.parametrize('args, needle', [
+    (['--fresh-seed', '7'], "the benchmark's own evaluation seed"),
+    (['--fresh-episodes', '0'], '--fresh-episodes must be >= 1'),
+    (['--out', '/nonexistent/results'], 'no benchmark results in'),
+    (['--maps', 'no_such_map'], '--maps'),
+])
+def test_check_fresh_seed_bad_flags_one_line(args, needle):
+    r = main_in_process(_load('check_fresh_seed').main, args)
+    assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
