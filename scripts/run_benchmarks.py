@@ -807,12 +807,12 @@ def run_on_ray(cfg: BenchConfig, todo: List[tuple]):
 
 # --------------------------------------------------------------------------- main
 def main(argv=None) -> int:
-    from stage_planner.learning.checkpoint import CheckpointError
     try:
         cfg, report_only = parse_args(argv)
     except UsageError as e:
         print(f'run_benchmarks.py: error: {e}', file=sys.stderr)
         return 2
+    from stage_planner.learning.checkpoint import CheckpointError   # torch: only once the flags are good
     command = 'python scripts/run_benchmarks.py ' + ' '.join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     print('run_benchmarks config: ' + json.dumps(dataclasses.asdict(cfg)), file=sys.stderr)
     t0 = time.time()

@@ -1,5 +1,6 @@
 """evaluate() and the stage-eval CLI: JSON keys, reproducibility, statistics, bad input."""
 import json
+import os
 import subprocess
 import sys
 
@@ -216,3 +217,14 @@ def test_threads_flag_limits_numpy_blas_and_openmp_too(capsys):
         assert torch.get_num_threads() == 1
     torch.set_num_threads(before_torch)
     capsys.readouterr()
+
+
+@pytest.mark.slow
+def test_limit_threads_before_torch_is_imported_holds_once_it_is():
+    """A planner-only process does not import torch for its thread limit; torch loaded afterwards
+    starts with that many threads all the same."""
+    code = ('import sys; from stage_planner.core.machine import limit_threads; limit_threads(1); '
+            'print("torch" in sys.modules); import torch; print(torch.get_num_threads())')
+    env = {k: v for k, v in os.environ.items() if k not in ('OMP_NUM_THREADS', 'MKL_NUM_THREADS')}
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0 and r.stdout.split() == ['False', '1'], r.stderr

@@ -122,15 +122,14 @@ def test_cli_unknown_flag_exit_2():
 
 @pytest.mark.slow
 def test_training_smoke_improves_over_untrained(tmp_path):
-    """~20 updates on simple_case (p = 0.5): the greedy policy beats the untrained one (< 60 s)."""
-    import time
+    """20 updates on simple_case (p = 0.5): the greedy policy beats the untrained one. (No wall-time
+    cap: on a loaded machine a cap would cut the updates, and speed is the benchmarks' business.)"""
     from topo_map.loader import ScenarioOverrides, load_map
     topo = load_map('simple_case', ScenarioOverrides(passable_prob=0.5))
     cfg = TrainConfig(passable_prob=0.5, updates=20, batch_episodes=32, eval_every=10, eval_episodes=200,
-                      heads=2, td_lambda=0.8, beta_start=0.5, max_minutes=0.9, seed=0)
-    t0 = time.time()
+                      heads=2, td_lambda=0.8, beta_start=0.5, max_minutes=60.0, seed=0)
     res = train_mod.train(cfg, topo, progress=False, log=lambda s: None)
-    assert time.time() - t0 < 60
+    assert res['updates_run'] == 20
     first, best = res['curve'][0]['mean_capture_time'], res['best_eval'].mean_capture_time
     assert first >= 19.0                 # untrained greedy: never captures on this map
     assert best < first - 5.0, res['curve']

@@ -21,8 +21,6 @@ from topo_map.loader import MapError, ScenarioOverrides, add_override_args, load
 from stage_planner.cli.common import OneLineParser, fail
 from stage_planner.core.resources import package_config
 from stage_planner.core.evaluate import DEFAULT_BATCH, eval_record, evaluate
-from stage_planner.learning.checkpoint import save_policy
-from stage_planner.learning.train import train
 from stage_planner.learning.train_config import ConfigError, TrainConfig, field_help
 from stage_planner.planners.exact import ExactError, ExactPlanner
 
@@ -148,6 +146,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         topo = load_map(cfg.map, ScenarioOverrides(cfg.passable_prob, cfg.num_robots, cfg.horizon))
     except (ConfigError, MapError, ValueError) as e:
         return fail('stage-train', str(e))
+    # torch only from here on: a bad flag or map is refused without it
+    from stage_planner.learning.checkpoint import save_policy
+    from stage_planner.learning.train import train
     print('stage-train config: ' + ', '.join(f'{k}={v}' for k, v in cfg.to_dict().items()), file=sys.stderr)
     print(f'stage-train derived: total_episodes={cfg.total_episodes()}, beta {cfg.beta(0):.4g} -> '
           f'{cfg.beta(cfg.updates):.4g}', file=sys.stderr)

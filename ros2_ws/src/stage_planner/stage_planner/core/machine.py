@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import platform
 import subprocess
+import sys
 
 
 def cpu_model() -> str:
@@ -37,10 +38,15 @@ def git_commit(where: str = '') -> str:
 def limit_threads(n: int) -> None:
     """Run this process's numeric work on ``n`` threads: torch's intra-op pool and the native pools
     under numpy and torch (OpenBLAS, MKL, OpenMP). ``torch.set_num_threads`` alone leaves numpy's
-    BLAS at one thread per core, and two jobs sharing the cores then spin against each other."""
-    import torch
+    BLAS at one thread per core, and two jobs sharing the cores then spin against each other.
+    Does not import torch: a process that never loads a network (planners only) does not pay for
+    it; if torch comes later, it starts with ``n`` threads (OpenMP reads the variables then)."""
     from threadpoolctl import threadpool_limits
-    torch.set_num_threads(n)
+    if 'torch' in sys.modules:
+        sys.modules['torch'].set_num_threads(n)
+    else:
+        for var in ('OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+            os.environ[var] = str(n)
     threadpool_limits(limits=n)
 
 
