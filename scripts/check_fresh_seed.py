@@ -60,27 +60,40 @@ def _sha(path: str) -> str:
         return hashlib.sha256(f.read()).hexdigest()[:16]
 
 
-def fresh_eval(cfg: FreshConfig, row: dict, done: dict) -> dict:
-    """The fresh-list evaluation of one learned result row's policy (reused from ``done`` when the
-    seed, episode count and checkpoint are the same)."""
+REFERENCE = 'optimistic'   # a planner evaluated on the fresh list too: did the list move, or the policy?
+
+
+def fresh_eval(cfg: FreshConfig, row: dict, done: dict, method: str = '') -> dict:
+    """The fresh-list evaluation of a learned result row's policy, or (``method``) of that planner
+    on the row's map and team; reused from ``done`` when seed, episodes and checkpoint are the same."""
     from stage_planner.core.evaluate import evaluate
-    from stage_planner.learning.checkpoint import load_policy
-    path = os.path.join(REPO, row['policy'])
-    key = row['policy']
     seed, episodes, batch = cfg.fresh_seed, cfg.fresh_episodes, cfg.bench.eval_batch
-    want = {'seed': seed, 'episodes': episodes, 'batch': batch, 'sha': _sha(path)}
+    key = fresh_key(row, method)
+    want = {'seed': seed, 'episodes': episodes, 'batch': batch,
+            'sha': None if method else _sha(os.path.join(REPO, row['policy']))}
     if key in done and all(done[key].get(k) == v for k, v in want.items()):
         return done[key]
     topo = rb.topo_for(row['map_arg'], row['team_size'], row['horizon'])
+    if method:
+        from stage_planner.planners.baselines import BASELINES
+        policy, spec = BASELINES[method](), f'--baseline {method}'
+    else:
+        from stage_planner.learning.checkpoint import load_policy
+        policy, spec = load_policy(os.path.join(REPO, row['policy']), topo), f'--policy {shlex.quote(row["policy"])}'
     t0 = time.time()
-    res = evaluate(topo, load_policy(path, topo), episodes, seed, batch)
+    res = evaluate(topo, policy, episodes, seed, batch)
     cmd = (f'stage-eval --map {row["map_arg"]} --num-robots {row["team_size"]} --horizon {row["horizon"]} '
-           f'--policy {shlex.quote(row["policy"])} --episodes {episodes} --seed {seed} --batch {batch}')
+           f'{spec} --episodes {episodes} --seed {seed} --batch {batch}')
     return {**want, 'mean_capture_time': res.mean_capture_time, 'ci95': res.ci95, 'command': cmd,
             'eval_s': time.time() - t0}
 
 
-def report(cfg: FreshConfig, rows: list, fresh: dict, command: str) -> str:
+def fresh_key(row: dict, method: str = '') -> str:
+    return f'{method}:{row["map"]}:n{row["team_size"]}' if method else row['policy']
+
+
+def report(cfg: FreshConfig, rows: list, planners: dict, fresh: dict, command: str) -> str:
+    """``rows``: the learned results; ``planners``: the benchmark's REFERENCE row per (map, N)."""
     from stage_planner.core.machine import describe
     from stage_planner.core.stats import mean_ci95
     pooled = {(r['map'], r['team_size'], r['method']): r for r in rb.aggregate(rows)}
@@ -89,19 +102,25 @@ def report(cfg: FreshConfig, rows: list, fresh: dict, command: str) -> str:
              f'[benchmarks.md](benchmarks.md) (the committed checkpoint, sha256 prefix in the JSON) on '
              f'{cfg.fresh_episodes} episodes drawn with seed {cfg.fresh_seed} (the benchmark: seed '
              f'{cfg.bench.eval_seed}), by the same evaluator; "row" is its benchmarks.md entry (episodes '
-             f'pooled over training seeds, 95 % CI). Inside: the fresh mean lies in the row\'s CI.', '',
-             '| map | N | method | seed | policy | benchmark list (this policy) | row | fresh list | inside the row\'s CI |',
-             '| --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+             f'pooled over training seeds, 95 % CI). Inside: the fresh mean lies in the row\'s CI. The '
+             f'{REFERENCE} planner is run on the fresh list too: "- {REFERENCE}" is the policy\'s mean minus '
+             f'the planner\'s on each list, which stays put if only the list got harder or easier.', '',
+             f'| map | N | method | seed | benchmark list (this policy) | row | fresh list | inside the row\'s CI '
+             f'| - {REFERENCE}: benchmark list | - {REFERENCE}: fresh list |',
+             '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
     inside = 0
     for r in sorted(rows, key=lambda r: (r['map'], r['team_size'], r['method'], r['seed'])):
-        f, p = fresh[r['policy']], pooled[(r['map'], r['team_size'], r['method'])]
+        f, p = fresh[fresh_key(r)], pooled[(r['map'], r['team_size'], r['method'])]
         ok = abs(f['mean_capture_time'] - p['mean_capture_time']) <= p['ci95']
         inside += ok
         _, ci_own = mean_ci95(np.asarray(r['capture_times'], float))
-        lines.append(f'| {r["map"]} | {r["team_size"]} | {r["method"]} | {r["seed"]} | `{r["policy"]}` | '
+        ref, ref_f = planners.get((r['map'], r['team_size'])), fresh.get(fresh_key(r, REFERENCE))
+        d_bench = f'{r["mean_capture_time"] - ref["mean_capture_time"]:+.2f}' if ref else 'not run'
+        d_fresh = f'{f["mean_capture_time"] - ref_f["mean_capture_time"]:+.2f}' if ref_f else 'not run'
+        lines.append(f'| {r["map"]} | {r["team_size"]} | {r["method"]} | {r["seed"]} | '
                      f'{r["mean_capture_time"]:.2f} +- {ci_own:.2f} | {p["mean_capture_time"]:.2f} +- {p["ci95"]:.2f} '
                      f'({p["seeds"]} seed(s)) | {f["mean_capture_time"]:.2f} +- {f["ci95"]:.2f} | '
-                     f'{"yes" if ok else "**no**"} |')
+                     f'{"yes" if ok else "**no**"} | {d_bench} | {d_fresh} |')
     lines += ['', f'{inside} of {len(rows)} policies inside their row\'s CI. Each fresh number is reproduced by '
               'the `command` stored with it in benchmarks_fresh.json.', '']
     return '\n'.join(lines)
@@ -118,23 +137,27 @@ def main(argv=None) -> int:
     limit_threads(1)
     command = 'python scripts/check_fresh_seed.py ' + ' '.join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     try:
-        rows = [r for r in rb.load_raw(cfg.bench) if r['method'] in rb.LEARNED]
+        raw = rb.load_raw(cfg.bench)
     except CheckpointError as e:
         print(f'check_fresh_seed.py: error: {e}', file=sys.stderr)
         return 2
+    rows = [r for r in raw if r['method'] in rb.LEARNED]
+    planners = {(r['map'], r['team_size']): r for r in raw if r['method'] == REFERENCE}
     if not rows:
         print(f'check_fresh_seed.py: error: no learned results in {cfg.bench.out}/benchmarks_raw', file=sys.stderr)
         return 1
     jp = os.path.join(cfg.bench.out, 'benchmarks_fresh.json')
     done = json.load(open(jp)) if os.path.isfile(jp) else {}
-    for r in rows:
-        done[r['policy']] = fresh_eval(cfg, r, done)
-        print(f'  {r["policy"]}: {done[r["policy"]]["mean_capture_time"]:.3f}', file=sys.stderr, flush=True)
-        with open(jp + '.tmp', 'w') as f:      # after every policy: an interrupted run resumes
+    firsts = {(r['map'], r['team_size']): r for r in rows}     # one planner run per (map, N)
+    for r, method in [(r, '') for r in rows] + [(r, REFERENCE) for r in firsts.values()]:
+        key = fresh_key(r, method)
+        done[key] = fresh_eval(cfg, r, done, method)
+        print(f'  {key}: {done[key]["mean_capture_time"]:.3f}', file=sys.stderr, flush=True)
+        with open(jp + '.tmp', 'w') as f:      # after every evaluation: an interrupted run resumes
             json.dump(done, f, indent=1)
         os.replace(jp + '.tmp', jp)
     with open(os.path.join(cfg.bench.out, 'benchmarks_fresh.md'), 'w') as f:
-        f.write(report(cfg, rows, done, command))
+        f.write(report(cfg, rows, planners, done, command))
     print(f'check_fresh_seed: wrote {os.path.join(cfg.bench.out, "benchmarks_fresh.md")}', file=sys.stderr)
     return 0
 

@@ -13,7 +13,8 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _load = load_script
 
 
-def _run(script, *args, timeout=120):
+def _run(script, *args, timeout=600):
+    # the timeout guards against a hang, nothing more: a loaded 2-core machine takes minutes
     return subprocess.run([sys.executable, os.path.join(REPO, 'scripts', script), *args], capture_output=True,
                           text=True, timeout=timeout, cwd=REPO)
 
@@ -21,7 +22,7 @@ def _run(script, *args, timeout=120):
 @pytest.mark.slow
 def test_smoke_run_writes_report_and_resumes(tmp_path):
     out, pol = tmp_path / 'res', tmp_path / 'pol'
-    r = _run('run_benchmarks.py', '--smoke', '--out', str(out), '--policies', str(pol), timeout=90)
+    r = _run('run_benchmarks.py', '--smoke', '--out', str(out), '--policies', str(pol))
     assert r.returncode == 0, r.stderr[-2000:]
     for f in ('benchmarks.md', 'benchmarks.csv', 'benchmarks.png'):
         assert (out / f).stat().st_size > 0
@@ -57,17 +58,16 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
         assert eval_cli.main(shlex.split(card['eval']['command'])[1:] + ['--json']) == 0
     assert json.loads(buf.getvalue())['mean_capture_time'] == card['eval']['mean_capture_time']
     # resumable: a second run skips everything
-    r2 = _run('run_benchmarks.py', '--smoke', '--out', str(out), '--policies', str(pol), timeout=60)
+    r2 = _run('run_benchmarks.py', '--smoke', '--out', str(out), '--policies', str(pol))
     assert r2.returncode == 0 and '0 configuration(s) to run, 5 already done' in r2.stderr
     # ... but a policy trained with another training config is trained again, never reused
-    r3 = _run('run_benchmarks.py', '--smoke', '--train-batch', '4', '--out', str(out), '--policies', str(pol),
-              timeout=90)
+    r3 = _run('run_benchmarks.py', '--smoke', '--train-batch', '4', '--out', str(out), '--policies', str(pol))
     assert r3.returncode == 0 and '2 configuration(s) to run, 3 already done' in r3.stderr, r3.stderr[-2000:]
     card = json.loads((pol / 'simple_case' / 'stage_n2_s0.json').read_text())
     assert card['train_config']['batch_episodes'] == 4
     # ... and a report for another training config leaves those results out, and says so
     r4 = _run('run_benchmarks.py', '--smoke', '--train-batch', '2', '--report-only', '--out', str(out),
-              '--policies', str(pol), timeout=60)
+              '--policies', str(pol))
     md = (out / 'benchmarks.md').read_text()
     assert r4.returncode == 0 and 'Left out: 2 learned result(s)' in md and 'simple_case_n2_stage_s0.json' in md
     assert '| 2 | not run |' not in md and 'STAGE |' not in md.split('## simple_case')[1].split('\n')[2]
@@ -76,12 +76,16 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
                                                            '--policies', str(pol), '--fresh-episodes', '30'])
     assert r5.returncode == 0, r5.stderr[-2000:]
     fresh = json.loads((out / 'benchmarks_fresh.json').read_text())
-    assert sorted(os.path.basename(k) for k in fresh) == ['stage_n2_s0.pt', 'structure_blind_n2_s0.pt']
+    assert sorted(os.path.basename(k) for k in fresh) == ['optimistic:simple_case:n2', 'stage_n2_s0.pt',
+                                                          'structure_blind_n2_s0.pt']
     fmd = (out / 'benchmarks_fresh.md').read_text()
-    assert 'of 2 policies inside' in fmd
-    for ev in fresh.values():
+    assert 'of 2 policies inside' in fmd and 'not run' not in fmd
+    for key, ev in fresh.items():
         assert ev['episodes'] == 30 and ev['seed'] == 4242 and '--seed 4242' in ev['command']
-        assert f'{ev["mean_capture_time"]:.2f} +- {ev["ci95"]:.2f}' in fmd
+        if key.endswith('.pt'):
+            assert f'{ev["mean_capture_time"]:.2f} +- {ev["ci95"]:.2f}' in fmd
+            d = ev['mean_capture_time'] - fresh['optimistic:simple_case:n2']['mean_capture_time']
+            assert f'| {d:+.2f} |' in fmd
 
 
 TINY_MAP = """format: stage_topo_map
@@ -110,7 +114,7 @@ def test_maps_path_outside_the_package_writes_its_report(tmp_path):
     mp, out, pol = tmp_path / 'my_map.yaml', tmp_path / 'res', tmp_path / 'pol'
     mp.write_text(TINY_MAP)
     r = _run('run_benchmarks.py', '--smoke', '--maps', str(mp), '--episodes', '10', '--milp-episodes', '4',
-             '--eval-batch', '5', '--out', str(out), '--policies', str(pol), timeout=120)
+             '--eval-batch', '5', '--out', str(out), '--policies', str(pol))
     assert r.returncode == 0, r.stderr[-2000:]
     md = (out / 'benchmarks.md').read_text()
     assert md.startswith('# Benchmarks: mean capture time vs team size (MY_MAP)\n')
@@ -159,7 +163,7 @@ def _check_run_benchmarks_bad_flag(r, needle, tmp_path):
 
 @pytest.mark.parametrize('args,needle', first_case_fast(RUN_BENCHMARKS_BAD))
 def test_run_benchmarks_bad_flags_one_line(args, needle, tmp_path):
-    _check_run_benchmarks_bad_flag(_run('run_benchmarks.py', '--out', str(tmp_path), *args, timeout=60), needle,
+    _check_run_benchmarks_bad_flag(_run('run_benchmarks.py', '--out', str(tmp_path), *args), needle,
                                    tmp_path)
 
 
@@ -177,7 +181,7 @@ def _check_bench_speed_bad_flag(r, needle):
 
 @pytest.mark.parametrize('args,needle', first_case_fast(BENCH_SPEED_BAD))
 def test_bench_speed_bad_flags_one_line(args, needle):
-    _check_bench_speed_bad_flag(_run('bench_speed.py', *args, timeout=60), needle)
+    _check_bench_speed_bad_flag(_run('bench_speed.py', *args), needle)
 
 
 @pytest.mark.parametrize('args,needle', BENCH_SPEED_BAD)
@@ -211,7 +215,7 @@ def test_time_to_quality_reads_simple_case_and_office_n2_cards(tmp_path):
 
 @pytest.mark.slow
 def test_bench_speed_quick_run_writes_md_and_json(tmp_path):
-    r = _run('bench_speed.py', '--quick', '--out', str(tmp_path), timeout=120)
+    r = _run('bench_speed.py', '--quick', '--out', str(tmp_path))
     assert r.returncode == 0, r.stderr[-2000:]
     res = json.loads((tmp_path / 'speed.json').read_text())
     assert {t['map'] for t in res['throughput']} == {'simple_case', 'office'}
@@ -308,19 +312,17 @@ def test_ray_local_runs_the_reduced_grid_like_the_process_pool(tmp_path):
     run in this process (deterministic planners: identical capture times); resumable as before."""
     pytest.importorskip('ray')
     common = ['--smoke', '--methods', 'optimistic', 'conservative', 'stage', '--policies', str(tmp_path / 'pol')]
-    r = _run('run_benchmarks.py', *common, '--out', str(tmp_path / 'ray'), '--ray', 'local', '--jobs', '2',
-             timeout=240)
+    r = _run('run_benchmarks.py', *common, '--out', str(tmp_path / 'ray'), '--ray', 'local', '--jobs', '2')
     assert r.returncode == 0, r.stderr[-2000:]
     assert '3 configuration(s) to run' in r.stderr and (tmp_path / 'ray' / 'benchmarks.md').stat().st_size > 0
-    r = _run('run_benchmarks.py', *common, '--out', str(tmp_path / 'here'), '--methods', 'optimistic', 'conservative',
-             timeout=120)
+    r = _run('run_benchmarks.py', *common, '--out', str(tmp_path / 'here'), '--methods', 'optimistic', 'conservative')
     assert r.returncode == 0, r.stderr[-2000:]
     for m in ('optimistic', 'conservative'):
         a, b = (json.loads((tmp_path / d / 'benchmarks_raw' / f'simple_case_n2_{m}.json').read_text())
                 for d in ('ray', 'here'))
         assert a['capture_times'] == b['capture_times'] and len(a['capture_times']) == 50
     assert (tmp_path / 'pol' / 'simple_case' / 'stage_n2_s0.pt').exists()
-    again = _run('run_benchmarks.py', *common, '--out', str(tmp_path / 'ray'), '--ray', 'local', timeout=120)
+    again = _run('run_benchmarks.py', *common, '--out', str(tmp_path / 'ray'), '--ray', 'local')
     assert again.returncode == 0 and '0 configuration(s) to run, 3 already done' in again.stderr
 
 
@@ -328,7 +330,7 @@ def test_ray_flag_is_checked(tmp_path):
     bench = _load('run_benchmarks')
     cfg, _ = bench.parse_args(['--smoke', '--ray', 'local'])
     assert cfg.ray == 'local'
-    r = _run('run_benchmarks.py', '--smoke', '--ray', timeout=60)
+    r = _run('run_benchmarks.py', '--smoke', '--ray')
     assert r.returncode == 2 and r.stderr.count('\n') == 1 and '--ray' in r.stderr
 
 
