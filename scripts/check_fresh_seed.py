@@ -102,17 +102,20 @@ def report(cfg: FreshConfig, rows: list, planners: dict, fresh: dict, command: s
              f'[benchmarks.md](benchmarks.md) (the committed checkpoint, sha256 prefix in the JSON) on '
              f'{cfg.fresh_episodes} episodes drawn with seed {cfg.fresh_seed} (the benchmark: seed '
              f'{cfg.bench.eval_seed}), by the same evaluator; "row" is its benchmarks.md entry (episodes '
-             f'pooled over training seeds, 95 % CI). Inside: the fresh mean lies in the row\'s CI. The '
+             f'pooled over training seeds, 95 % CI). Inside: the fresh mean lies in the row\'s CI; both lists are '
+             f'samples, so the next column asks the fairer question, whether the difference lies inside '
+             f'the 95 % CI of a difference of two independent means (sqrt(ci_row^2 + ci_fresh^2)). The '
              f'{REFERENCE} planner is run on the fresh list too: "- {REFERENCE}" is the policy\'s mean minus '
              f'the planner\'s on each list, which stays put if only the list got harder or easier.', '',
              f'| map | N | method | seed | benchmark list (this policy) | row | fresh list | inside the row\'s CI '
-             f'| - {REFERENCE}: benchmark list | - {REFERENCE}: fresh list |',
-             '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
-    inside = 0
+             f'| difference inside its CI | - {REFERENCE}: benchmark list | - {REFERENCE}: fresh list |',
+             '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+    inside = inside_diff = 0
     for r in sorted(rows, key=lambda r: (r['map'], r['team_size'], r['method'], r['seed'])):
         f, p = fresh[fresh_key(r)], pooled[(r['map'], r['team_size'], r['method'])]
-        ok = abs(f['mean_capture_time'] - p['mean_capture_time']) <= p['ci95']
-        inside += ok
+        gap = abs(f['mean_capture_time'] - p['mean_capture_time'])
+        ok, ok_diff = gap <= p['ci95'], gap <= float(np.hypot(p['ci95'], f['ci95']))
+        inside, inside_diff = inside + ok, inside_diff + ok_diff
         _, ci_own = mean_ci95(np.asarray(r['capture_times'], float))
         ref, ref_f = planners.get((r['map'], r['team_size'])), fresh.get(fresh_key(r, REFERENCE))
         d_bench = f'{r["mean_capture_time"] - ref["mean_capture_time"]:+.2f}' if ref else 'not run'
@@ -120,8 +123,9 @@ def report(cfg: FreshConfig, rows: list, planners: dict, fresh: dict, command: s
         lines.append(f'| {r["map"]} | {r["team_size"]} | {r["method"]} | {r["seed"]} | '
                      f'{r["mean_capture_time"]:.2f} +- {ci_own:.2f} | {p["mean_capture_time"]:.2f} +- {p["ci95"]:.2f} '
                      f'({p["seeds"]} seed(s)) | {f["mean_capture_time"]:.2f} +- {f["ci95"]:.2f} | '
-                     f'{"yes" if ok else "**no**"} | {d_bench} | {d_fresh} |')
-    lines += ['', f'{inside} of {len(rows)} policies inside their row\'s CI. Each fresh number is reproduced by '
+                     f'{"yes" if ok else "**no**"} | {"yes" if ok_diff else "**no**"} | {d_bench} | {d_fresh} |')
+    lines += ['', f'{inside} of {len(rows)} policies inside their row\'s CI, {inside_diff} of {len(rows)} with the '
+              'difference inside its CI. Each fresh number is reproduced by '
               'the `command` stored with it in benchmarks_fresh.json.', '']
     return '\n'.join(lines)
 

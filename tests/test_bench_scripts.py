@@ -79,7 +79,7 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
     assert sorted(os.path.basename(k) for k in fresh) == ['optimistic:simple_case:n2', 'stage_n2_s0.pt',
                                                           'structure_blind_n2_s0.pt']
     fmd = (out / 'benchmarks_fresh.md').read_text()
-    assert 'of 2 policies inside' in fmd and 'not run' not in fmd
+    assert 'of 2 policies inside' in fmd and 'with the difference inside its CI' in fmd and 'not run' not in fmd
     for key, ev in fresh.items():
         assert ev['episodes'] == 30 and ev['seed'] == 4242 and '--seed 4242' in ev['command']
         if key.endswith('.pt'):
