@@ -38,7 +38,7 @@ class FreshConfig:
 
 
 def parse_args(argv=None) -> FreshConfig:
-    ap = argparse.ArgumentParser(prog='check_fresh_seed.py', description=__doc__.split('\n')[0], add_help=True)
+    ap = argparse.ArgumentParser(prog='check_fresh_seed.py', description=__doc__.split('\n')[0])
     ap.add_argument('--fresh-seed', type=int, default=FreshConfig.fresh_seed,
                     help='evaluation seed of the fresh list (not the benchmark\'s --eval-seed)')
     ap.add_argument('--fresh-episodes', type=int, default=FreshConfig.fresh_episodes, help='episodes per policy')
@@ -139,6 +139,7 @@ def main(argv=None) -> int:
     from stage_planner.core.machine import limit_threads
     from stage_planner.learning.checkpoint import CheckpointError
     limit_threads(1)
+    print('check_fresh_seed config: ' + json.dumps(dataclasses.asdict(cfg)), file=sys.stderr)
     command = 'python scripts/check_fresh_seed.py ' + ' '.join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     try:
         raw = rb.load_raw(cfg.bench)
