@@ -221,13 +221,13 @@ def main(argv: Optional[List[str]] = None) -> int:
         return 2
     from loopback import pure_rollout
     from sim_bridge.sim_core import SimConfig, SimScenario
-    from stage_planner.core.machine import machine_info
+    from stage_planner.core.machine import invocation, machine_info
     from stage_planner.runtime.planner_config import load_policy_spec
     from stage_planner.demo.lab_demo import read_episode_log
     pure = pure_rollout(topo, load_policy_spec(a.policy, topo), SimScenario(seed=a.seed), a.seed)
     pure_drive = sum(driving_seconds(topo, dict(zip(topo.robot_names, p)), dict(zip(topo.robot_names, c)), a.speed)
                      for p, c in zip(pure[:-1], pure[1:]))
-    command = f'python scripts/{PROG} ' + ' '.join(shlex.quote(x) for x in (sys.argv[1:] if argv is None else argv))
+    command = invocation(PROG, argv)
     res = {'what': 'sim_bridge real-time factor over DDS (full stack via stage_planner.bringup.cli)',
            'command': command.strip(), 'machine': machine_info(),
            'scenario': {'map': a.map, 'num_robots': len(topo.robot_names), 'policy': a.policy, 'seed': a.seed,

@@ -32,7 +32,6 @@ import argparse
 import glob
 import json
 import os
-import shlex
 import subprocess
 import sys
 import time
@@ -40,7 +39,7 @@ from typing import Dict, List
 
 import numpy as np
 
-from stage_planner.core.machine import machine_info as machine
+from stage_planner.core.machine import invocation, machine_info as machine
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -526,7 +525,7 @@ def main(argv=None) -> int:
             write_md(json.load(f), os.path.join(a.out, 'speed.md'))
         return 0
     import torch
-    command = 'python scripts/bench_speed.py ' + ' '.join(shlex.quote(x) for x in (sys.argv[1:] if argv is None else argv))
+    command = invocation('bench_speed.py', argv)
     res = {'command': command, 'machine': machine(), 'cards_glob': os.path.relpath(a.cards, REPO)}
     parts = set(a.only or ['throughput', 'latency', 'sim'])
     old_json = os.path.join(a.out, 'speed.json')

@@ -17,7 +17,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import shlex
 import sys
 import time
 
@@ -66,7 +65,7 @@ REFERENCE = 'optimistic'   # a planner evaluated on the fresh list too: did the 
 def fresh_eval(cfg: FreshConfig, row: dict, done: dict, method: str = '') -> dict:
     """The fresh-list evaluation of a learned result row's policy, or (``method``) of that planner
     on the row's map and team; reused from ``done`` when seed, episodes and checkpoint are the same."""
-    from stage_planner.core.evaluate import evaluate
+    from stage_planner.core.evaluate import eval_record, evaluate
     seed, episodes, batch = cfg.fresh_seed, cfg.fresh_episodes, cfg.bench.eval_batch
     key = fresh_key(row, method)
     want = {'seed': seed, 'episodes': episodes, 'batch': batch,
@@ -76,16 +75,13 @@ def fresh_eval(cfg: FreshConfig, row: dict, done: dict, method: str = '') -> dic
     topo = rb.topo_for(row['map_arg'], row['team_size'], row['horizon'])
     if method:
         from stage_planner.planners.baselines import BASELINES
-        policy, spec = BASELINES[method](), f'--baseline {method}'
+        policy, who = BASELINES[method](), ['--baseline', method]
     else:
         from stage_planner.learning.checkpoint import load_policy
-        policy, spec = load_policy(os.path.join(REPO, row['policy']), topo), f'--policy {shlex.quote(row["policy"])}'
+        policy, who = load_policy(os.path.join(REPO, row['policy']), topo), ['--policy', row['policy']]
     t0 = time.time()
     res = evaluate(topo, policy, episodes, seed, batch)
-    cmd = (f'stage-eval --map {row["map_arg"]} --num-robots {row["team_size"]} --horizon {row["horizon"]} '
-           f'{spec} --episodes {episodes} --seed {seed} --batch {batch}')
-    return {**want, 'mean_capture_time': res.mean_capture_time, 'ci95': res.ci95, 'command': cmd,
-            'eval_s': time.time() - t0}
+    return {**want, **eval_record(res, rb.row_map_args(row), who, seed, batch), 'eval_s': time.time() - t0}
 
 
 def fresh_key(row: dict, method: str = '') -> str:
@@ -136,11 +132,11 @@ def main(argv=None) -> int:
     except rb.UsageError as e:
         print(f'check_fresh_seed.py: error: {e}', file=sys.stderr)
         return 2
-    from stage_planner.core.machine import limit_threads
+    from stage_planner.core.machine import invocation, limit_threads
     from stage_planner.learning.checkpoint import CheckpointError
     limit_threads(1)
     print('check_fresh_seed config: ' + json.dumps(dataclasses.asdict(cfg)), file=sys.stderr)
-    command = 'python scripts/check_fresh_seed.py ' + ' '.join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    command = invocation('check_fresh_seed.py', argv)
     try:
         raw = rb.load_raw(cfg.bench)
     except CheckpointError as e:

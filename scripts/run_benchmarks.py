@@ -31,7 +31,6 @@ import dataclasses
 import json
 import multiprocessing as mp
 import os
-import shlex
 import sys
 import time
 from dataclasses import dataclass, field
@@ -39,7 +38,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from stage_planner.core.machine import machine_info as machine
+from stage_planner.core.machine import invocation, machine_info as machine
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG_DIR = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'config')
@@ -620,6 +619,11 @@ def paired_table(rows: List[dict], maps, sizes) -> List[str]:
             '| map | N | STAGE - MILP | STAGE - optimistic SP |', '|---|---|---|---|', *out, '']
 
 
+def row_map_args(row: dict) -> List[str]:
+    """``stage-eval``'s map and scenario flags for a raw result row's configuration."""
+    return ['--map', row.get('map_arg', row['map']), '--num-robots', str(row['team_size']), '--horizon', str(row['horizon'])]
+
+
 def record_eval_in_cards(rows: List[dict]) -> None:
     """Write each learned policy's benchmark evaluation into its model card (``eval``), so the card
     under policies/ says how well that checkpoint does; idempotent."""
@@ -630,8 +634,7 @@ def record_eval_in_cards(rows: List[dict]) -> None:
             continue
         path = _card_path(r)
         res = result_of(r['capture_times'], r['capture_rate'])
-        map_args = ['--map', r.get('map_arg', r['map']), '--num-robots', str(r['team_size']), '--horizon', str(r['horizon'])]
-        ev = eval_record(res, map_args, ['--policy', r['policy']], r['eval_seed'], r['eval_batch'])
+        ev = eval_record(res, row_map_args(r), ['--policy', r['policy']], r['eval_seed'], r['eval_batch'])
         if card.get('eval') != ev:
             card['eval'] = ev
             with open(path + '.tmp', 'w') as f:
@@ -813,7 +816,7 @@ def main(argv=None) -> int:
         print(f'run_benchmarks.py: error: {e}', file=sys.stderr)
         return 2
     from stage_planner.learning.checkpoint import CheckpointError   # torch: only once the flags are good
-    command = 'python scripts/run_benchmarks.py ' + ' '.join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    command = invocation('run_benchmarks.py', argv)
     print('run_benchmarks config: ' + json.dumps(dataclasses.asdict(cfg)), file=sys.stderr)
     t0 = time.time()
     try:   # every existing card is read here, before anything is written

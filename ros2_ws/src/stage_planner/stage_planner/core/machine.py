@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import platform
+import shlex
 import subprocess
 import sys
 
@@ -33,6 +34,12 @@ def git_commit(where: str = '') -> str:
         return head + ('-dirty' if git('status', '--porcelain', '--untracked-files=no') else '')
     except Exception:
         return 'unknown'
+
+
+def invocation(script: str, argv=None) -> str:
+    """The command line that ran ``scripts/<script>`` (``argv``: its arguments, default ``sys.argv[1:]``),
+    as a report quotes it."""
+    return f'python scripts/{script} ' + ' '.join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
 
 
 def limit_threads(n: int) -> None:

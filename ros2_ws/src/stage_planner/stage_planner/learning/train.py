@@ -98,6 +98,8 @@ class Trainer:
         self.actor, self.critic = build_models(cfg, self.static)
         self.target = copy.deepcopy(self.critic).requires_grad_(False)
         self.opt_a = torch.optim.Adam(_param_groups(self.actor, cfg.lr_actor, cfg.lr_encoder))
+        for g in self.opt_a.param_groups:          # actor_lr_after_imitation scales these
+            g['initial_lr'] = g['lr']
         self.opt_c = torch.optim.Adam(_param_groups(self.critic, cfg.lr_critic, cfg.lr_encoder))
         self.gen = torch.Generator().manual_seed(cfg.seed + 1)
         self.np_rng = np.random.default_rng(cfg.seed + 2)
@@ -310,8 +312,8 @@ class Trainer:
             f = {kk: v[sel] for kk, v in f.items()}
             y = y[sel]
         beta = cfg.beta(k)
-        for g, base in zip(self.opt_a.param_groups, (cfg.lr_actor, cfg.lr_encoder)):
-            g['lr'] = base * cfg.actor_lr_scale(k)
+        for g in self.opt_a.param_groups:
+            g['lr'] = g['initial_lr'] * cfg.actor_lr_scale(k)
         logits = self.actor(*actor_args(f))
         logp = torch.log_softmax(logits, -1)                                   # [SB, N, A]
         with torch.no_grad():
