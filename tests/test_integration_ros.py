@@ -152,7 +152,8 @@ def test_planner_killed_and_restarted_recovers(team_factory):
     assert team.wait_for(team.ended, 90), team.log('robot2/stage_planner')[-10:]
     log = team.log('robot2/stage_planner')
     resumed = [l for l in log if 'resuming at step' in l]
-    assert resumed and int(resumed[0].split('resuming at step ')[1].split(',')[0]) >= step_at_kill - 1
+    assert resumed, (step_at_kill, log[-15:], team.log('sim_bridge')[-10:])
+    assert int(resumed[0].split('resuming at step ')[1].split(',')[0]) >= step_at_kill - 1
     # the reveal robot2 itself made before dying came back over DDS (relayed by robot1), and robot1's state
     startup = [l for l in log if 'at start-up received reveals' in l][0]
     assert '[3, 16] blocked' in startup and 'robot1 step' in startup
