@@ -38,7 +38,7 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from stage_planner.core.machine import invocation, machine_info as machine
+from stage_planner.core.machine import die_with_parent, invocation, machine_info as machine
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG_DIR = os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'config')
@@ -785,7 +785,7 @@ def run_all(cfg: BenchConfig, todo: List[tuple]):
         for t in todo:
             yield t, run_task(cfg, *t)
     else:
-        with cf.ProcessPoolExecutor(cfg.jobs, mp_context=mp.get_context('spawn')) as ex:
+        with cf.ProcessPoolExecutor(cfg.jobs, mp_context=mp.get_context('spawn'), initializer=die_with_parent) as ex:
             futs = {ex.submit(run_task, cfg, *t): t for t in todo}
             for fu in cf.as_completed(futs):
                 yield futs[fu], fu.result()

@@ -1,8 +1,10 @@
 """scripts/run_benchmarks.py (smoke run, resumability, bad flags) and scripts/bench_speed.py (bad flags, quick run)."""
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 from in_process import first_case_fast, load_script, main_in_process
@@ -375,3 +377,46 @@ def test_a_corrupt_model_card_is_one_line_and_writes_nothing(tmp_path):
 def test_check_fresh_seed_bad_flags_one_line(args, needle):
     r = main_in_process(_load('check_fresh_seed').main, args)
     assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def _alive(pid: int) -> bool:
+    """Running (a zombie waiting for its new parent to reap it counts as ended)."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except OSError:
+        return False
+
+
+def test_pool_workers_die_with_a_killed_parent(tmp_path):
+    # run_benchmarks' pool initializer: a sweep stopped by any signal (SIGKILL included) leaves no
+    # worker behind to finish its task and write a result
+    pids = tmp_path / 'worker.pid'
+    script = f'''
+import concurrent.futures as cf, multiprocessing as mp, os, time
+from stage_planner.core.machine import die_with_parent
+def work():
+    open({str(pids)!r}, 'w').write(str(os.getpid()))
+    time.sleep(120)
+if __name__ == '__main__':
+    with cf.ProcessPoolExecutor(1, mp_context=mp.get_context('spawn'), initializer=die_with_parent) as ex:
+        ex.submit(work).result()
+'''
+    (tmp_path / 'sweep.py').write_text(script)   # spawn re-imports the task's module: a file, not -c
+    parent = subprocess.Popen([sys.executable, str(tmp_path / 'sweep.py')])
+    try:
+        end = time.monotonic() + 120
+        while not (pids.exists() and pids.read_text()) and parent.poll() is None and time.monotonic() < end:
+            time.sleep(0.1)
+        worker = int(pids.read_text())
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(30)
+        end = time.monotonic() + 30
+        while _alive(worker) and time.monotonic() < end:
+            time.sleep(0.1)
+        gone = not _alive(worker)
+        if not gone:
+            os.kill(worker, signal.SIGKILL)
+        assert gone, 'the pool worker outlived its SIGKILLed parent'
+    finally:
+        parent.kill()

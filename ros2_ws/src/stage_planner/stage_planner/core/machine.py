@@ -57,6 +57,21 @@ def limit_threads(n: int) -> None:
     threadpool_limits(limits=n)
 
 
+def die_with_parent() -> None:
+    """Pool-worker initializer: end this process when the process that started it ends, however it
+    ends (a stopped sweep's workers would otherwise finish their tasks and write results nobody
+    asked for). Linux only (``prctl(PR_SET_PDEATHSIG)``); elsewhere a no-op."""
+    import ctypes
+    import signal
+    if not sys.platform.startswith('linux'):
+        return
+    parent = os.getppid()
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:   # the parent died before the call: nobody is left to signal us
+        os._exit(1)
+
+
 def machine_info() -> dict:
     """nproc, CPU model, Python, platform, load average now, torch version and threads."""
     try:
