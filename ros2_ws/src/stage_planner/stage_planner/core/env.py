@@ -395,6 +395,39 @@ class SearchEnv:
         self.true_belief = k.belief.copy() if self.config.expected_capture else None   # [B, n]
         return k.observation()
 
+    def continue_from(self, knowledge: Knowledge, rows: np.ndarray, uniforms: np.ndarray) -> Obs:
+        """Start this env's B episodes as continuations of ``knowledge`` at episodes ``rows [B]``
+        (a team's state mid-episode), for planning by simulation: the team's knowledge is copied,
+        every UNKNOWN vulnerable edge gets a true status drawn from its prior by ``uniforms [B, E]``
+        (passable iff ``u < prior``; pass the same uniforms to compare candidate moves on common
+        random numbers), the target starts from the team's belief. Needs ``expected_capture``
+        (the exact posterior then starts at the team's belief, so no target position is drawn
+        from it and the continuation is a function of the uniforms alone)."""
+        s = self.static
+        rows = np.asarray(rows, dtype=np.int64)
+        if not self.config.expected_capture:
+            raise ValueError('SearchEnv.continue_from needs EnvConfig(expected_capture=True)')
+        if rows.shape != (self.B,) or np.shape(uniforms) != (self.B, s.E):
+            raise ValueError(f'continue_from: rows must be [{self.B}] and uniforms [{self.B}, {s.E}], '
+                             f'got {list(rows.shape)} and {list(np.shape(uniforms))}')
+        if knowledge.static.n != s.n or knowledge.static.E != s.E or knowledge.static.N != s.N:
+            raise ValueError('continue_from: the knowledge is of another map or team size')
+        k = Knowledge(s, knowledge.positions[rows], knowledge.delta)
+        for name in ('status', 'belief', 't', 'mediators', 'dist', 'dist_opt'):
+            setattr(k, name, getattr(knowledge, name)[rows].copy())
+        self.knowledge = k
+        drawn = np.asarray(uniforms) < s.prior[None]
+        self.truth = ~s.vulnerable[None] | np.where(k.status == UNKNOWN, drawn, k.status == PASSABLE)
+        self.true_status = np.where(self.truth, PASSABLE, BLOCKED).astype(k.status.dtype)
+        self.true_belief = k.belief.copy()
+        self.target = np.argmax(k.belief, axis=1).astype(np.int64)   # not used: capture is expected
+        self.reset_reveals = []
+        self.captured = np.zeros(self.B, bool)
+        self.done = k.t >= s.T
+        self.capture_time = np.where(self.done, s.T, -1).astype(np.int64)
+        self._cum_walk = self._true_walk_cdf() if s.motion == MOTION_RANDOM_WALK else None
+        return k.observation()
+
     def _check_scenario(self, sc: Scenario) -> None:
         s = self.static
         for e, ok in sc.edge_passable.items():

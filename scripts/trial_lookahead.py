@@ -1,0 +1,106 @@
+#!/usr/bin/env python3
+"""Learner trial: one-step lookahead over a base policy's rollouts (policy improvement by rollout).
+
+At every team step of an evaluation episode, each robot in turn (the earlier robots' choices fixed,
+the later ones following the base policy) scores every valid move by ``--samples`` simulated
+continuations of the base policy from the team's current knowledge: unknown edges drawn from their
+prior, the target's posterior propagated on the drawn graph (no capture sampled: the expected
+remaining capture time is the sum of survival probabilities), and takes the move with the lowest
+mean. Only the team's knowledge is used, never the episode's true statuses or target.
+
+This measures how far one round of policy improvement moves a trained actor (or a planner) on the
+benchmark's episode list; if it is far, distilling the improved policy is the learner's next step.
+
+    python scripts/trial_lookahead.py --map office --num-robots 2 --policy policies/office/stage_n2_s0.pt \\
+        --episodes 200 --samples 8 --out results/learner_trials/lookahead_office_n2.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@dataclass
+class TrialConfig:
+    map: str = 'office'          # shipped map name or map file
+    num_robots: int = 2          # team size N
+    horizon: int = 30            # T, as in the benchmark
+    policy: str = ''             # base policy: a .pt file or baseline:NAME
+    episodes: int = 200          # the first K episodes of the benchmark's list (eval seed, batch)
+    eval_seed: int = 7           # the benchmark's evaluation seed
+    eval_batch: int = 50         # the benchmark's evaluation batch
+    samples: int = 8             # simulated continuations per candidate move
+    seed: int = 0                # rng of the simulated continuations
+    out: str = ''                # JSON record (default: print only)
+
+
+def parse(argv) -> TrialConfig:
+    d = TrialConfig()
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    for k, v in asdict(d).items():
+        p.add_argument('--' + k.replace('_', '-'), type=type(v), default=v)
+    a = p.parse_args(argv)
+    cfg = TrialConfig(**vars(a))
+    if not cfg.policy:
+        p.error('--policy is required')
+    for k in ('num_robots', 'episodes', 'samples', 'eval_batch', 'horizon'):
+        if getattr(cfg, k) < 1:
+            p.error(f'--{k.replace("_", "-")} must be >= 1')
+    return cfg
+
+
+def main(argv=None) -> int:
+    cfg = parse(sys.argv[1:] if argv is None else argv)
+    from stage_planner.core.machine import limit_threads, machine_info
+    limit_threads(1)
+    from topo_map.loader import ScenarioOverrides, load_map
+    from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
+    from stage_planner.core.evaluate import episode_seed
+    from stage_planner.core.stats import mean_ci95
+    from stage_planner.planners.lookahead import RolloutLookahead
+    from stage_planner.registry import resolve
+    topo = load_map(cfg.map, ScenarioOverrides(num_robots=cfg.num_robots, horizon=cfg.horizon))
+    base = resolve(cfg.policy, topo)
+    planner = RolloutLookahead(topo, base, cfg.samples)
+    print('trial_lookahead config: ' + json.dumps(asdict(cfg)), file=sys.stderr, flush=True)
+    rng = np.random.default_rng(cfg.seed)
+    res = {'base': [], 'lookahead': []}
+    t0 = time.time()
+    n_batches = -(-cfg.episodes // cfg.eval_batch)
+    for j in range(n_batches):
+        for who in ('base', 'lookahead'):
+            env = SearchEnv(topo, EnvConfig(batch_size=cfg.eval_batch, seed=cfg.eval_seed))
+            prng = np.random.default_rng(cfg.eval_seed + 1)
+            obs = env.reset(Scenario(seed=episode_seed(cfg.eval_seed, j)))
+            while not env.done.all():
+                a = base.act(obs, prng, greedy=True) if who == 'base' else \
+                    planner.actions(env.knowledge, obs, ~env.done, rng)
+                obs, _, _, _ = env.step(a)
+            res[who].append(env.capture_time.copy())
+        b, l = (np.concatenate(res[w])[:cfg.episodes] for w in ('base', 'lookahead'))
+        print(f'batch {j + 1}/{n_batches}: base {b.mean():.3f}, lookahead {l.mean():.3f} '
+              f'({len(b)} episodes, {time.time() - t0:.0f} s)', file=sys.stderr, flush=True)
+    b, l = (np.concatenate(res[w])[:cfg.episodes].astype(float) for w in ('base', 'lookahead'))
+    d_mean, d_half = mean_ci95(l - b)
+    rec = {'config': asdict(cfg), 'machine': machine_info(), 'wall_s': time.time() - t0,
+           'base': dict(zip(('mean', 'ci95'), mean_ci95(b))), 'lookahead': dict(zip(('mean', 'ci95'), mean_ci95(l))),
+           'paired_difference': {'mean': d_mean, 'ci95': d_half},
+           'command': 'python scripts/trial_lookahead.py ' + ' '.join(sys.argv[1:] if argv is None else argv)}
+    print(json.dumps(rec))
+    if cfg.out:
+        os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)
+        with open(cfg.out, 'w') as f:
+            json.dump(rec, f, indent=1)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""SearchEnv.continue_from (planning by simulation from a team's knowledge) and the rollout
+lookahead planner (stage_planner.planners.lookahead)."""
+import numpy as np
+import pytest
+
+from topo_map.loader import load_map
+
+from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
+from stage_planner.core.rollout import enumerate_cases, run_cases, summarise
+from stage_planner.planners.lookahead import RolloutLookahead, expected_remaining_time
+from stage_planner.registry import resolve
+
+
+@pytest.fixture(scope='module')
+def simple():
+    return load_map('simple_case')
+
+
+def _mid_episode(topo, steps=2, B=6, seed=3):
+    env = SearchEnv(topo, EnvConfig(batch_size=B, seed=seed))
+    obs = env.reset()
+    base = resolve('baseline:optimistic', topo)
+    for _ in range(steps):
+        obs, _, _, _ = env.step(base.act(obs, np.random.default_rng(0)))
+    return env, obs, base
+
+
+def test_continuation_copies_the_knowledge_and_draws_only_unknown_edges(simple):
+    env, obs, _ = _mid_episode(simple)
+    k, s = env.knowledge, env.static
+    rows = np.array([0, 0, 3, 5])
+    for u0, want in ((0.0, True), (1.0, False)):   # u < prior: passable
+        sim = SearchEnv(simple, EnvConfig(batch_size=4, expected_capture=True))
+        o = sim.continue_from(k, rows, np.full((4, s.E), u0))
+        for name in ('status', 'positions', 'belief', 't', 'dist', 'dist_opt'):
+            np.testing.assert_array_equal(getattr(o, name), getattr(obs, name)[rows])
+        known = k.status[rows] != 0
+        unknown = (k.status[rows] == 0) & s.vulnerable[None]
+        np.testing.assert_array_equal(sim.truth[known], (k.status[rows] == 1)[known])
+        assert (sim.truth[unknown] == want).all()
+        assert (sim.truth[:, ~s.vulnerable]).all()
+        np.testing.assert_array_equal(sim.true_belief, k.belief[rows])
+
+
+def test_continuation_from_the_start_is_the_base_policys_exact_expected_capture_time(simple):
+    # stationary target: the continuation integrates the target exactly, and one row per status of
+    # the vulnerable edges weighted by its prior gives the policy's exact expected capture time
+    base = resolve('baseline:optimistic', simple)
+    cases = enumerate_cases(simple)
+    exact = summarise(cases, run_cases(simple, base, cases)).mean_capture_time
+    env = SearchEnv(simple, EnvConfig(batch_size=1, seed=0))
+    obs = env.reset()
+    s = env.static
+    vul = np.flatnonzero(s.vulnerable)
+    combos = np.array(np.meshgrid(*[[0.0, 1.0]] * len(vul))).reshape(len(vul), -1).T   # [C, V]
+    u = np.full((len(combos), s.E), 0.5)
+    u[:, vul] = combos
+    w = np.prod(np.where(combos == 0.0, s.prior[vul], 1 - s.prior[vul]), axis=1)
+    sim = SearchEnv(simple, EnvConfig(batch_size=len(combos), expected_capture=True))
+    start = sim.continue_from(env.knowledge, np.zeros(len(combos), np.int64), u)
+    first = base.act(start, np.random.default_rng(0))
+    cost = expected_remaining_time(sim, start, first, base, np.random.default_rng(0))
+    assert float((w * cost).sum() / w.sum()) == pytest.approx(exact, abs=1e-9)
+
+
+@pytest.mark.parametrize('kw, needle', [
+    ({'expected_capture': False}, 'expected_capture'),
+    ({'rows': np.array([0, 1])}, 'rows must be [3]'),
+    ({'uniforms': np.zeros((3, 2))}, 'uniforms'),
+])
+def test_continuation_bad_input_is_one_clear_error_and_changes_nothing(simple, kw, needle):
+    env, obs, _ = _mid_episode(simple)
+    before = {n: getattr(env.knowledge, n).copy() for n in ('status', 'positions', 'belief', 't')}
+    sim = SearchEnv(simple, EnvConfig(batch_size=3, expected_capture=kw.get('expected_capture', True)))
+    args = {'rows': np.array([0, 1, 2]), 'uniforms': np.zeros((3, env.static.E))}
+    args.update({k: v for k, v in kw.items() if k in args})
+    with pytest.raises(ValueError, match=needle.replace('[', r'\[').replace(']', r'\]')):
+        sim.continue_from(env.knowledge, args['rows'], args['uniforms'])
+    assert sim.knowledge is None
+    for n, v in before.items():
+        np.testing.assert_array_equal(getattr(env.knowledge, n), v)
+
+
+def test_lookahead_moves_are_valid_and_never_read_the_truth(simple):
+    env, obs, base = _mid_episode(simple, steps=1)
+    la = RolloutLookahead(simple, base, samples=4)
+    a = la.actions(env.knowledge, obs, ~env.done, np.random.default_rng(1))
+    assert a.shape == (env.B, env.static.N)
+    assert np.take_along_axis(obs.action_mask, a[..., None], axis=2).all()
+    env.truth[:] = ~env.truth | ~env.static.vulnerable[None]   # flip every vulnerable edge's truth
+    env.target[:] = 0
+    b = la.actions(env.knowledge, obs, ~env.done, np.random.default_rng(1))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_lookahead_improves_on_its_base_in_every_case(simple):
+    # the rollout property (lookahead over exact continuation values is never worse than its base),
+    # here with 64 draws of the map's one vulnerable edge: close to exact, and the cases enumerated
+    base = resolve('baseline:optimistic', simple)
+    cases = enumerate_cases(simple)
+
+    class Planner:
+        name = 'lookahead'
+
+        def __init__(self):
+            self.la, self.env = RolloutLookahead(simple, base, samples=64), None
+
+        def act(self, obs, rng, greedy=True):
+            return self.la.actions(self.env.knowledge, obs, ~self.env.done, rng)
+    p = Planner()
+    env = SearchEnv(simple, EnvConfig(batch_size=len(cases), seed=0))
+    from stage_planner.core.rollout import record, reset_cases
+    p.env = env
+    r = record(env, reset_cases(env, cases, 0), p, np.random.default_rng(0))
+    la_mean = summarise(cases, r).mean_capture_time
+    base_mean = summarise(cases, run_cases(simple, base, cases)).mean_capture_time
+    assert la_mean < base_mean - 0.1     # strictly better here: the optimistic route gambles on the edge
+
+
+def test_lookahead_rejects_bad_samples(simple):
+    with pytest.raises(ValueError, match='samples'):
+        RolloutLookahead(simple, resolve('baseline:optimistic', simple), samples=0)
