@@ -42,33 +42,52 @@ class TrialConfig:
     out: str = ''                # JSON record (default: print only)
 
 
+class UsageError(Exception):
+    """A bad flag value (one line)."""
+
+
+HELP = {
+    'map': 'shipped map name or map file', 'num_robots': 'team size N', 'horizon': 'T, as in the benchmark',
+    'policy': 'base policy: a checkpoint (.pt) or baseline:NAME', 'episodes': "the first K episodes of the list",
+    'eval_seed': "the benchmark's evaluation seed", 'eval_batch': "the benchmark's evaluation batch",
+    'samples': 'graph draws per candidate move', 'seed': 'rng of the graph draws', 'out': 'JSON record (optional)'}
+
+
 def parse(argv) -> TrialConfig:
-    d = TrialConfig()
-    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    for k, v in asdict(d).items():
-        p.add_argument('--' + k.replace('_', '-'), type=type(v), default=v)
-    a = p.parse_args(argv)
-    cfg = TrialConfig(**vars(a))
+    p = argparse.ArgumentParser(prog='trial_lookahead.py', description=__doc__.split('\n\n')[0])
+    p.error = lambda msg: (_ for _ in ()).throw(UsageError(msg))
+    for k, v in asdict(TrialConfig()).items():
+        p.add_argument('--' + k.replace('_', '-'), type=type(v), default=v, help=HELP[k])
+    cfg = TrialConfig(**vars(p.parse_args(argv)))
     if not cfg.policy:
-        p.error('--policy is required')
+        raise UsageError('--policy is required (a checkpoint or baseline:NAME)')
     for k in ('num_robots', 'episodes', 'samples', 'eval_batch', 'horizon'):
         if getattr(cfg, k) < 1:
-            p.error(f'--{k.replace("_", "-")} must be >= 1')
+            raise UsageError(f'--{k.replace("_", "-")} must be >= 1, got {getattr(cfg, k)}')
     return cfg
 
 
 def main(argv=None) -> int:
-    cfg = parse(sys.argv[1:] if argv is None else argv)
-    from stage_planner.core.machine import limit_threads, machine_info
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        cfg = parse(argv)
+    except UsageError as e:
+        print(f'trial_lookahead.py: error: {e}', file=sys.stderr)
+        return 2
+    from stage_planner.core.machine import invocation, limit_threads, machine_info
     limit_threads(1)
-    from topo_map.loader import ScenarioOverrides, load_map
+    from topo_map.loader import MapError, ScenarioOverrides, load_map
     from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
     from stage_planner.core.evaluate import episode_seed
     from stage_planner.core.stats import mean_ci95
     from stage_planner.planners.lookahead import RolloutLookahead
-    from stage_planner.registry import resolve
-    topo = load_map(cfg.map, ScenarioOverrides(num_robots=cfg.num_robots, horizon=cfg.horizon))
-    base = resolve(cfg.policy, topo)
+    from stage_planner.registry import PolicySpecError, resolve
+    try:
+        topo = load_map(cfg.map, ScenarioOverrides(num_robots=cfg.num_robots, horizon=cfg.horizon))
+        base = resolve(cfg.policy, topo)
+    except (MapError, PolicySpecError) as e:
+        print(f'trial_lookahead.py: error: {e}', file=sys.stderr)
+        return 2
     planner = RolloutLookahead(topo, base, cfg.samples)
     print('trial_lookahead config: ' + json.dumps(asdict(cfg)), file=sys.stderr, flush=True)
     rng = np.random.default_rng(cfg.seed)
@@ -93,7 +112,7 @@ def main(argv=None) -> int:
     rec = {'config': asdict(cfg), 'machine': machine_info(), 'wall_s': time.time() - t0,
            'base': dict(zip(('mean', 'ci95'), mean_ci95(b))), 'lookahead': dict(zip(('mean', 'ci95'), mean_ci95(l))),
            'paired_difference': {'mean': d_mean, 'ci95': d_half},
-           'command': 'python scripts/trial_lookahead.py ' + ' '.join(sys.argv[1:] if argv is None else argv)}
+           'command': invocation('trial_lookahead.py', argv)}
     print(json.dumps(rec))
     if cfg.out:
         os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)

@@ -420,3 +420,37 @@ if __name__ == '__main__':
         assert gone, 'the pool worker outlived its SIGKILLed parent'
     finally:
         parent.kill()
+
+
+TRIAL_LOOKAHEAD_BAD = [
+    ([], '--policy is required'),
+    (['--policy', 'baseline:optimistic', '--samples', '0'], '--samples must be >= 1'),
+    (['--policy', 'baseline:optimistic', '--map', 'no_such_map'], 'no_such_map'),
+    (['--policy', 'baseline:nope', '--map', 'simple_case'], "unknown planner 'nope'"),
+    (['--policy', 'baseline:optimistic', '--episodes', 'many'], '--episodes'),
+]
+
+
+@pytest.mark.parametrize('args,needle', TRIAL_LOOKAHEAD_BAD)
+def test_trial_lookahead_bad_flags_one_line(args, needle, tmp_path):
+    r = _run_in_process('trial_lookahead.py', *args, '--out', str(tmp_path / 'rec.json'))
+    _check_bench_speed_bad_flag(r, needle)
+    assert not os.listdir(tmp_path)
+
+
+def test_trial_lookahead_base_half_is_the_evaluators_list(tmp_path):
+    # the comparison is on the benchmark's episode list: its base half is stage-eval's number
+    from topo_map.loader import ScenarioOverrides, load_map
+    from stage_planner.core.evaluate import evaluate
+    from stage_planner.registry import resolve
+    out = tmp_path / 'rec.json'
+    r = _run_in_process('trial_lookahead.py', '--map', 'simple_case', '--policy', 'baseline:optimistic',
+                        '--episodes', '6', '--eval-batch', '4', '--samples', '2', '--horizon', '20',
+                        '--out', str(out))
+    assert r.returncode == 0, r.stderr
+    rec = json.loads(out.read_text())
+    topo = load_map('simple_case', ScenarioOverrides(horizon=20))
+    want = evaluate(topo, resolve('baseline:optimistic', topo), 6, seed=7, batch=4)
+    assert rec['base']['mean'] == pytest.approx(want.mean_capture_time)
+    assert rec['command'].startswith('python scripts/trial_lookahead.py --map simple_case')
+    assert rec['paired_difference']['mean'] == pytest.approx(rec['lookahead']['mean'] - rec['base']['mean'])
