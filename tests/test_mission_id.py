@@ -75,21 +75,23 @@ def test_second_mission_on_the_domain_is_refused_and_the_first_ends_as_alone(tmp
     from stage_planner.runtime.planner_config import load_policy_spec
     from test_integration_ros import SCN, episode
     first, second = str(tmp_path / 'first'), str(tmp_path / 'second')
-    common = ['--policy', 'baseline:optimistic', '--scenario', SCN['blocked'], '--time-scale', '2']
-    a = subprocess.Popen([sys.executable, '-m', 'stage_planner.bringup.cli', *common, '--out', first,
+    common = ['--policy', 'baseline:optimistic', '--scenario', SCN['blocked']]
+    # the first mission in real time (~35 s): the second one's nodes take ~15 s to start on a loaded
+    # machine, and they must meet the first one still live
+    a = subprocess.Popen([sys.executable, '-m', 'stage_planner.bringup.cli', *common, '--time-scale', '1', '--out', first,
                           '--mission-id', 'first-00000001'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 60
         while not os.path.isfile(os.path.join(first, 'episode.jsonl')) and time.monotonic() < deadline:
             time.sleep(0.2)
         time.sleep(2.0)                                          # the first mission is under way
-        b = subprocess.run([sys.executable, '-m', 'stage_planner.bringup.cli', *common, '--out', second,
+        b = subprocess.run([sys.executable, '-m', 'stage_planner.bringup.cli', *common, '--time-scale', '2', '--out', second,
                             '--mission-id', 'second-00000002'], capture_output=True, text=True, timeout=120)
         out_a = a.communicate(timeout=180)[0]
     finally:
         if a.poll() is None:
             a.kill()
-    assert b.returncode == 1, b.stderr[-3000:]
+    assert b.returncode == 1, (b.stdout[-3000:], b.stderr[-3000:])
     # the refusing node's one line, streamed by bringup with its [label] prefix (the sim or a planner,
     # whichever hears the first mission first), and no traceback
     text = b.stdout + b.stderr

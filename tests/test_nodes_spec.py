@@ -75,7 +75,7 @@ def test_params_yaml_and_command():
     doc = yaml.safe_load(params_yaml(s))
     assert doc['/**']['ros__parameters'] == s.params
     cmd = command(s, '/p.yaml', 'py')
-    assert cmd == ['py', '-m', 'stage_planner.ros.planner_node', '--ros-args', '-r', '__node:=stage_planner',
+    assert cmd == ['py', '-m', 'stage_msgs_py.node_runner', 'stage_planner.ros.planner_node', '--ros-args', '-r', '__node:=stage_planner',
                    '-r', '__ns:=/robot1', '--params-file', '/p.yaml']
 
 

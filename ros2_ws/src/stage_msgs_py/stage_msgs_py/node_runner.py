@@ -61,3 +61,35 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message):
         sys.stderr.write(f'{self.prog}: error: {message}\n')
         sys.exit(EXIT_BAD_START)
+
+
+def _stop_quietly(signum, frame):
+    raise SystemExit(128 + signum)
+
+
+def run_node_module(argv) -> int:
+    """``python -m stage_msgs_py.node_runner MODULE [ARGS...]`` = ``python -m MODULE [ARGS...]`` for a
+    node module with a ``main()``, except that a SIGINT / SIGTERM that comes while MODULE is still
+    importing (rclpy, torch: seconds) ends the process quietly with 128 + the signal number, not
+    with a KeyboardInterrupt traceback. The supervisor starts its nodes this way because it may stop
+    a node at any moment, start-up included; once ``main()`` runs, the node's own handling applies."""
+    import importlib
+    import signal
+    if not argv:
+        return fail('node_runner', 'usage: python -m stage_msgs_py.node_runner MODULE [ARGS...]')
+    module, rest = argv[0], list(argv[1:])
+    quiet = (signal.SIGINT, signal.SIGTERM)
+    before = {s: signal.signal(s, _stop_quietly) for s in quiet}
+    try:
+        mod = importlib.import_module(module)
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h)
+    if not callable(getattr(mod, 'main', None)):
+        return fail('node_runner', f'module {module} has no main()')
+    sys.argv = [getattr(mod, '__file__', None) or module] + rest
+    return mod.main()
+
+
+if __name__ == '__main__':
+    sys.exit(run_node_module(sys.argv[1:]))

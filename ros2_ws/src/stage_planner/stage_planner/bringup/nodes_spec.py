@@ -134,9 +134,13 @@ def ros_args(spec: NodeSpec, params_file: str) -> List[str]:
     return args + (['--params-file', params_file] if params_file else [])
 
 
+NODE_RUNNER = 'stage_msgs_py.node_runner'   # runs a node module's main(), see run_node_module
+
+
 def command(spec: NodeSpec, params_file: str, python: str) -> List[str]:
-    """``python -m module --ros-args -r __node:=name [-r __ns:=/robot] --params-file FILE``."""
-    return [python, '-m', spec.module] + ros_args(spec, params_file)
+    """``python -m stage_msgs_py.node_runner module --ros-args -r __node:=name [-r __ns:=/robot]
+    --params-file FILE``: ``python -m module ...``, quiet when stopped while still importing."""
+    return [python, '-m', NODE_RUNNER, spec.module] + ros_args(spec, params_file)
 
 
 def launch_description(arguments: Dict[str, str], specs_for):
