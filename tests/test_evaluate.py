@@ -109,6 +109,13 @@ def test_cli_overrides_and_table(capsys):
     assert rc == 0 and 'mean capture time' in out and not out.lstrip().startswith('{')
 
 
+def test_cli_lookahead_over_a_planner(capsys):
+    rc, out, _ = run(['--map', 'simple_case', '--baseline', 'optimistic', '--episodes', '8', '--lookahead', '2',
+                      '--json'], capsys)
+    d = json.loads(out)
+    assert rc == 0 and d['policy'] == 'lookahead[optimistic, 2]' and d['lookahead'] == 2 and d['episodes'] == 8
+
+
 def test_cli_exact_baseline(capsys):
     rc, out, _ = run(['--map', 'simple_case', '--baseline', 'exact', '--episodes', '50', '--json'], capsys)
     assert rc == 0 and json.loads(out)['policy'] == 'exact'
@@ -132,6 +139,8 @@ def test_cli_exact_baseline(capsys):
     (['--map', 'simple_case', '--policy', '/no/such/file.pt'], 'no such checkpoint'),
     (['--map', 'office', '--baseline', 'exact'], 'stationary targets only'),
     (['--map', 'simple_case', '--baseline', 'random', '--frobnicate'], 'unrecognized'),
+    (['--map', 'simple_case', '--baseline', 'optimistic', '--lookahead', '-1'], '--lookahead must be >= 0'),
+    (['--map', 'simple_case', '--baseline', 'optimistic', '--lookahead', '2', '--sample'], 'no --sample'),
 ])
 def test_cli_bad_input_one_line_exit_2(capsys, argv, needle):
     rc, out, err = run(argv, capsys)

@@ -120,3 +120,32 @@ def test_lookahead_improves_on_its_base_in_every_case(simple):
 def test_lookahead_rejects_bad_samples(simple):
     with pytest.raises(ValueError, match='samples'):
         RolloutLookahead(simple, resolve('baseline:optimistic', simple), samples=0)
+
+
+def test_knowledge_from_an_observation_is_the_knowledge_it_was_built_from():
+    from stage_planner.core.env import Knowledge
+    topo = load_map('office')
+    env = SearchEnv(topo, EnvConfig(batch_size=16, seed=2))
+    obs = env.reset()
+    base = resolve('baseline:optimistic', topo)
+    for _ in range(8):
+        obs, _, _, _ = env.step(base.act(obs, np.random.default_rng(0)))
+    k = Knowledge.from_observation(env.static, obs)
+    assert env.knowledge.mediators.any()      # some reveal recorded a drop set: the case that matters
+    for name in ('status', 'positions', 'belief', 't', 'mediators', 'dist', 'dist_opt'):
+        np.testing.assert_array_equal(getattr(k, name), getattr(env.knowledge, name), err_msg=name)
+    with pytest.raises(ValueError, match='not of map'):
+        Knowledge.from_observation(SearchEnv(load_map('simple_case'), EnvConfig(batch_size=1)).static, obs)
+
+
+def test_lookahead_policy_is_a_policy_deterministic_in_the_observation(simple):
+    from stage_planner.core.evaluate import evaluate
+    from stage_planner.planners.lookahead import LookaheadPolicy
+    base = resolve('baseline:optimistic', simple)
+    pol = LookaheadPolicy(simple, base, samples=4)
+    env, obs, _ = _mid_episode(simple, steps=1)
+    a = pol.act(obs, np.random.default_rng(1))
+    np.testing.assert_array_equal(a, pol.act(obs, np.random.default_rng(2)))   # the rng passed is not used
+    assert np.take_along_axis(obs.action_mask, a[..., None], axis=2).all()
+    r1, r2 = (evaluate(simple, p, 40, seed=1, batch=20).mean_capture_time for p in (pol, base))
+    assert r1 <= r2

@@ -3,10 +3,12 @@ evaluator (:func:`stage_planner.core.evaluate.evaluate`: same ``--seed``/``--bat
 
     stage-eval --map MAP (--policy FILE.pt | --baseline NAME) [--passable-prob P] [--num-robots N]
                [--horizon T] [--episodes K] [--seed S] [--batch B] [--sample] [--json]
-               [--milp-horizon H] [--milp-time-limit S] ...
+               [--milp-horizon H] [--milp-time-limit S] ... [--lookahead M]
 
 ``--baseline`` takes every planner of :mod:`stage_planner.registry`: optimistic, conservative,
 random, exact (stationary targets), milp (receding-horizon MILP; its options as ``--milp-*``).
+``--lookahead M`` evaluates the rollout lookahead over the chosen policy or planner
+(:class:`stage_planner.planners.lookahead.LookaheadPolicy`, M graph draws per candidate move).
 """
 from __future__ import annotations
 
@@ -43,6 +45,9 @@ def build_parser() -> OneLineParser:
     ap.add_argument('--sample', action='store_true', help='sample actions instead of greedy')
     ap.add_argument('--swap-capture', action='store_true', help='also count robot/target edge swaps')
     ap.add_argument('--json', action='store_true', help='print one JSON object')
+    ap.add_argument('--lookahead', type=int, default=0, metavar='M',
+                    help='one-step rollout lookahead over the policy/planner, M graph draws per candidate '
+                         'move (default 0: off; greedy only)')
     add_override_args(ap)
     g = ap.add_argument_group('MILP planner (--baseline milp)')
     defaults = MilpConfig()
@@ -64,6 +69,9 @@ def main(argv: Optional[List[str]] = None) -> int:
     for name in ('episodes', 'batch', 'threads'):
         if getattr(args, name) < 1:
             return fail('stage-eval', f'--{name} must be >= 1, got {getattr(args, name)}')
+    if args.lookahead < 0 or (args.lookahead and args.sample):
+        return fail('stage-eval', f'--lookahead must be >= 0 (0: off) and is greedy (no --sample), got '
+                                  f'{args.lookahead}{" with --sample" if args.sample else ""}')
     limit_threads(args.threads)
     try:
         topo = load_map(args.map, overrides_from_args(args))
@@ -76,6 +84,9 @@ def main(argv: Optional[List[str]] = None) -> int:
         policy = resolve(spec, topo, milp)
     except (PolicySpecError, ValueError) as e:
         return fail('stage-eval', f'--{"policy" if args.policy is not None else "baseline"}: {e}')
+    if args.lookahead:
+        from stage_planner.planners.lookahead import LookaheadPolicy
+        policy = LookaheadPolicy(topo, policy, args.lookahead)
     try:
         res = evaluate(topo, policy, episodes=args.episodes, seed=args.seed, batch=args.batch,
                        greedy=not args.sample, swap_capture=args.swap_capture)
@@ -90,7 +101,7 @@ def main(argv: Optional[List[str]] = None) -> int:
                 'passable_prob': common_passable_prob(topo), 'passable_probs': passable_probs(topo),
                 'num_robots': len(topo.scenario.robots), 'horizon': topo.scenario.horizon,
                 'seed': args.seed, 'batch': args.batch, 'greedy': not args.sample,
-                'swap_capture': args.swap_capture})
+                'swap_capture': args.swap_capture, 'lookahead': args.lookahead})
     if args.baseline == 'milp':
         out['milp'] = dataclasses.asdict(milp)
     if args.json:

@@ -90,6 +90,23 @@ class Knowledge:
         self._med_of_edge = {int(e): 2 * j for j, e in enumerate(static.vuln_rows)}
         self._exported: set = set()   # arrays handed out in an Obs (copy before writing)
 
+    @classmethod
+    def from_observation(cls, static: MapStatic, obs: Obs, delta: float = 0.0) -> 'Knowledge':
+        """The knowledge an observation was built from (a copy): what a policy that only sees
+        ``obs`` needs to simulate continuations. The drop sets of inactive mediator slots are not in
+        ``obs`` and come back empty; no observation or later step reads them (a slot's set is
+        recorded when its edge becomes passable, which makes it active). ``delta``: the Eq. 5
+        threshold of later reveals (EnvConfig.delta)."""
+        if obs.status.shape[1] != static.E or obs.belief.shape[1] != static.n or obs.N != static.N:
+            raise ValueError(f'Knowledge.from_observation: the observation is not of map {static.map_name} '
+                             f'with {static.N} robots')
+        k = cls(static, obs.positions, delta)
+        n = static.n
+        k.status, k.belief, k.t = obs.status.copy(), obs.belief.copy(), obs.t.copy()
+        k.mediators = np.transpose(obs.lr_adj[:, :n, n:], (0, 2, 1)).copy()
+        k.dist, k.dist_opt = obs.dist.copy(), obs.dist_opt.copy()
+        return k
+
     # ---------------------------------------------------------------- queries
     def reveal_candidates(self, active: Optional[np.ndarray] = None,
                           positions: Optional[np.ndarray] = None) -> np.ndarray:

@@ -14,6 +14,8 @@ of the base policy, batched in one env per robot.
 """
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 
 from topo_map.map_model import TopoMap
@@ -75,3 +77,23 @@ class RolloutLookahead:
             best = order[first_of]
             chosen[rows[best], i] = cand[best]
         return chosen
+
+
+class LookaheadPolicy:
+    """:class:`RolloutLookahead` as a :class:`~stage_planner.core.policy.Policy`: it reads only the
+    observation (:meth:`Knowledge.from_observation`), so the evaluator, the benchmark and the
+    planner node run it like any other policy. The graph draws are seeded from ``seed`` and the
+    observation's own content, so every robot of a team that shares one knowledge computes the
+    same team moves, and a replay is exact."""
+
+    def __init__(self, topo: TopoMap, base: Policy, samples: int = 8, seed: int = 0):
+        self.la = RolloutLookahead(topo, base, samples)
+        self.static = SearchEnv(topo, EnvConfig(batch_size=1)).static
+        self.seed, self.name = int(seed), self.la.name
+
+    def act(self, obs: Obs, rng: np.random.Generator = None, greedy: bool = True) -> np.ndarray:
+        k = Knowledge.from_observation(self.static, obs)
+        live = (obs.t < self.static.T) & (obs.belief.sum(axis=1) > 0)
+        digest = np.frombuffer(hashlib.sha256(b''.join(np.ascontiguousarray(a).tobytes() for a in
+                                                       (obs.t, obs.positions, obs.status))).digest()[:8], np.uint64)
+        return self.la.actions(k, obs, live, np.random.default_rng([self.seed, int(digest[0])]))
