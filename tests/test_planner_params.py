@@ -67,6 +67,13 @@ def test_policy_specs(tmp_path):
     assert str(e.value).startswith('parameter policy') and '\n' not in str(e.value)
 
 
+def test_lookahead_samples_wraps_the_policy_and_is_checked():
+    topo = load_map_for(validate(PlannerConfig(robot='robot1')))
+    assert load_policy_spec('baseline:optimistic', topo, 4).name == 'lookahead[optimistic, 4]'
+    with pytest.raises(ConfigError, match='parameter lookahead_samples: must be an integer >= 0, got -1'):
+        validate(PlannerConfig(robot='robot1', lookahead_samples=-1))
+
+
 # ----------------------------------------------------------------------------- the node itself
 def run_node(args, timeout=60):
     cmd = [sys.executable, '-m', 'stage_planner.ros.planner_node', '--ros-args'] + args

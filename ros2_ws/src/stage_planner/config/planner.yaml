@@ -9,6 +9,7 @@
     robot: ''
     map: simple_case
     policy: baseline:optimistic
+    lookahead_samples: 0
     passable_prob: -1.0
     num_robots: 0
     horizon: 0

@@ -305,7 +305,7 @@ class PlannerNode(LifecycleNode):
         """Validate the parameters, load map and policy, create the backend, topics and timers."""
         self.cfg = from_mapping({spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS})
         self.topo = load_map_for(self.cfg)
-        self.policy = load_policy_spec(self.cfg.policy, self.topo)
+        self.policy = load_policy_spec(self.cfg.policy, self.topo, self.cfg.lookahead_samples)
         if 'torch' in sys.modules:   # B = 1 inference gains nothing from threads; N planners share the cores
             sys.modules['torch'].set_num_threads(1)
         self.state_file = self.cfg.state_file or default_state_file(self.cfg.robot)

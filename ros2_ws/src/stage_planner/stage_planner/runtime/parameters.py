@@ -82,6 +82,9 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P('map', str, 'shipped map name or path to a map YAML'),
     _P('policy', str, "checkpoint: a .pt path or a shipped policy name relative to the policies directory "
                       "(lab_demo/seed0; any working directory); or 'baseline:<name>'"),
+    _P('lookahead_samples', int, 'rollout lookahead over the policy (planners/lookahead.py): graph draws per '
+       'candidate move at each decision; 0 = off. A decision then costs ~(valid moves x draws x horizon) '
+       'policy steps', low=0),
     _P('passable_prob', float, 'prior passability of every vulnerable edge (at most 1); < 0 = as in the map'),
     _P('num_robots', int, 'team-size override; 0 = as in the map', low=0),
     _P('horizon', int, 'horizon override; 0 = as in the map', low=0),

@@ -24,9 +24,14 @@ def load_map_for(cfg: PlannerConfig):
     return topo
 
 
-def load_policy_spec(spec: str, topo):
-    """The policy ``spec`` names (:func:`stage_planner.registry.resolve`). Raises :class:`ConfigError`."""
+def load_policy_spec(spec: str, topo, lookahead_samples: int = 0):
+    """The policy ``spec`` names (:func:`stage_planner.registry.resolve`), with the rollout lookahead
+    over it when ``lookahead_samples`` > 0. Raises :class:`ConfigError`."""
     try:
-        return resolve(spec, topo)
+        policy = resolve(spec, topo)
     except PolicySpecError as e:
         raise ConfigError(f'parameter policy: {e}') from None
+    if lookahead_samples:
+        from stage_planner.planners.lookahead import LookaheadPolicy
+        policy = LookaheadPolicy(topo, policy, lookahead_samples)
+    return policy
