@@ -32,9 +32,10 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
 
 
 
-def make_policy(spec: str, topo):
+def make_policy(spec: str, topo, lookahead_samples: int = 0):
     """``actor:random`` = the STAGE actor with the training architecture and random weights
-    (same compute as a trained one); anything else goes through the planner's loader."""
+    (same compute as a trained one); anything else goes through the planner's loader (with its
+    ``lookahead_samples`` parameter)."""
     if spec == 'actor:random':
         import torch
         from stage_planner.learning.learned_policy import LearnedPolicy
@@ -46,7 +47,7 @@ def make_policy(spec: str, topo):
         actor, _ = build_models(TrainConfig(), static)
         return LearnedPolicy(actor, static)
     from stage_planner.runtime.planner_config import load_policy_spec
-    return load_policy_spec(spec, topo)
+    return load_policy_spec(spec, topo, lookahead_samples)
 
 
 def bench_pure(a, topo) -> dict:
@@ -54,7 +55,7 @@ def bench_pure(a, topo) -> dict:
     from sim_bridge.sim_core import SimConfig, SimScenario
     from stage_planner.runtime.parameters import PlannerConfig
     from stage_planner.runtime.planner_core import SendGoal
-    policy = make_policy(a.policy, topo)
+    policy = make_policy(a.policy, topo, a.lookahead_samples)
     lat, episodes, states = [], 0, []
     cfg = PlannerConfig(robot='x', startup_wait_s=0.0, timing=a.timing, nav_timeout_s=1e6, teammate_timeout_s=1e6)
     while len(lat) < a.decisions and episodes < a.max_episodes:
@@ -112,6 +113,8 @@ def main(argv=None) -> int:
     ap.add_argument('--num-robots', type=int, default=4)
     ap.add_argument('--policy', default='actor:random',
                     help="actor:random (STAGE actor, random weights), baseline:<name> or a checkpoint")
+    ap.add_argument('--lookahead-samples', type=int, default=0,
+                    help="pure mode: the planner's lookahead_samples parameter (0: off); not with actor:random")
     ap.add_argument('--timing', default='async', choices=('async', 'lockstep'))
     ap.add_argument('--mode', default='pure', choices=('pure', 'dds'))
     ap.add_argument('--decisions', type=int, default=400, help='pure mode: at least this many decisions')
@@ -121,8 +124,13 @@ def main(argv=None) -> int:
     ap.add_argument('--timeout', type=float, default=240.0, help='dds mode: wall seconds per mission')
     ap.add_argument('--out', default='', help='dds mode: output dir')
     a = ap.parse_args(argv)
-    if a.num_robots < 1 or a.decisions < 1:
-        print('bench_decision_latency: error: --num-robots and --decisions must be >= 1', file=sys.stderr)
+    if a.num_robots < 1 or a.decisions < 1 or a.lookahead_samples < 0:
+        print('bench_decision_latency: error: --num-robots and --decisions must be >= 1, --lookahead-samples >= 0',
+              file=sys.stderr)
+        return 2
+    if a.lookahead_samples and (a.policy == 'actor:random' or a.mode != 'pure'):
+        print('bench_decision_latency: error: --lookahead-samples needs --mode pure and a checkpoint or '
+              'baseline:<name> policy', file=sys.stderr)
         return 2
     try:
         topo = load_map(a.map, ScenarioOverrides(num_robots=a.num_robots))
@@ -139,6 +147,7 @@ def main(argv=None) -> int:
     d = np.asarray(r.pop('latencies'))
     out = {'what': 'decision latency: odometry completing an arrival -> next goal_pose published',
            'mode': a.mode, 'map': a.map, 'num_robots': len(topo.robot_names), 'policy': a.policy,
+           'lookahead_samples': a.lookahead_samples,
            'timing': a.timing, 'decisions': int(len(d)),
            'median_ms': round(float(np.median(d)), 3) if len(d) else None,
            'p99_ms': round(float(np.percentile(d, 99)), 3) if len(d) else None,

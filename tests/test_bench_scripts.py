@@ -454,3 +454,19 @@ def test_trial_lookahead_base_half_is_the_evaluators_list(tmp_path):
     assert rec['base']['mean'] == pytest.approx(want.mean_capture_time)
     assert rec['command'].startswith('python scripts/trial_lookahead.py --map simple_case')
     assert rec['paired_difference']['mean'] == pytest.approx(rec['lookahead']['mean'] - rec['base']['mean'])
+
+
+@pytest.mark.parametrize('args,needle', [
+    (['--lookahead-samples', '-1'], '--lookahead-samples >= 0'),
+    (['--lookahead-samples', '2'], 'needs --mode pure and a checkpoint or baseline'),
+    (['--lookahead-samples', '2', '--policy', 'baseline:optimistic', '--mode', 'dds'], 'needs --mode pure'),
+])
+def test_bench_decision_latency_bad_lookahead_flags_one_line(args, needle):
+    _check_bench_speed_bad_flag(_run_in_process('bench_decision_latency.py', *args), needle)
+
+
+def test_bench_decision_latency_with_lookahead_reports_it():
+    r = _run_in_process('bench_decision_latency.py', '--map', 'simple_case', '--num-robots', '2', '--policy',
+                        'baseline:optimistic', '--lookahead-samples', '2', '--decisions', '3', '--max-episodes', '2')
+    out = json.loads(r.stdout)
+    assert r.returncode == 0 and out['lookahead_samples'] == 2 and out['decisions'] >= 3
