@@ -83,8 +83,9 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P('policy', str, "checkpoint: a .pt path or a shipped policy name relative to the policies directory "
                       "(lab_demo/seed0; any working directory); or 'baseline:<name>'"),
     _P('lookahead_samples', int, 'rollout lookahead over the policy (planners/lookahead.py): graph draws per '
-       'candidate move at each decision; 0 = off. A decision then costs ~(valid moves x draws x horizon) '
-       'policy steps', low=0),
+       'candidate move at each decision; 0 = off. Each decision then simulates (valid moves x draws) '
+       'continuations of up to T policy steps and blocks the node meanwhile (seconds with a learned '
+       'policy: measured latencies in results/learner_trials/README.md)', low=0),
     _P('passable_prob', float, 'prior passability of every vulnerable edge (at most 1); < 0 = as in the map'),
     _P('num_robots', int, 'team-size override; 0 = as in the map', low=0),
     _P('horizon', int, 'horizon override; 0 = as in the map', low=0),
