@@ -17,6 +17,7 @@ benchmark's episode list; if it is far, distilling the improved policy is the le
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
 import sys
@@ -24,6 +25,9 @@ import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
+from stage_planner.core.machine import git_commit, invocation, limit_threads, machine_info
+from stage_planner.core.stats import mean_ci95
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -67,6 +71,45 @@ def parse(argv) -> TrialConfig:
     return cfg
 
 
+def load_done(cfg: TrialConfig) -> dict:
+    """The batches an earlier run of the same config wrote to ``cfg.out`` (resume), else {}."""
+    try:
+        with open(cfg.out) as f:
+            rec = json.load(f)
+    except (OSError, ValueError):
+        return {}
+    if rec.get('config') != asdict(cfg) or 'capture_times' not in rec:
+        return {}
+    return {int(j): v for j, v in rec['capture_times'].items()}
+
+
+def same_episodes(cfg: TrialConfig, K: int) -> dict:
+    """Mean capture time of every method in results/benchmarks_raw on the same first K episodes
+    (only when this trial plays the benchmark's list: its eval seed, batch and horizon)."""
+    out = {}
+    for path in sorted(glob.glob(os.path.join(REPO, 'results', 'benchmarks_raw', f'{cfg.map}_n{cfg.num_robots}_*.json'))):
+        with open(path) as f:
+            r = json.load(f)
+        if (r.get('eval_seed'), r.get('eval_batch'), r.get('horizon')) == (cfg.eval_seed, cfg.eval_batch, cfg.horizon) \
+                and len(r.get('capture_times') or []) >= K:
+            name = r['method'] + (f'_s{r["seed"]}' if r.get('seed') is not None else '')
+            out[name] = float(np.mean(r['capture_times'][:K]))
+    return out
+
+
+def record(cfg: TrialConfig, res: dict, n_batches: int, wall_s: float, commit: str, argv) -> dict:
+    done = sorted(res)
+    b, l = (np.concatenate([res[j][w] for j in done])[:cfg.episodes].astype(float) for w in ('base', 'lookahead'))
+    d_mean, d_half = mean_ci95(l - b)
+    return {'config': asdict(cfg), 'machine': machine_info(), 'git_commit': commit, 'wall_s': wall_s,
+            'episodes_done': int(len(b)), 'complete': len(done) == n_batches,
+            'base': dict(zip(('mean', 'ci95'), mean_ci95(b))), 'lookahead': dict(zip(('mean', 'ci95'), mean_ci95(l))),
+            'paired_difference': {'mean': d_mean, 'ci95': d_half},
+            'benchmark_methods_same_episodes': same_episodes(cfg, len(b)),
+            'command': invocation('trial_lookahead.py', argv),
+            'capture_times': {str(j): res[j] for j in done}}
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
@@ -74,12 +117,10 @@ def main(argv=None) -> int:
     except UsageError as e:
         print(f'trial_lookahead.py: error: {e}', file=sys.stderr)
         return 2
-    from stage_planner.core.machine import invocation, limit_threads, machine_info
     limit_threads(1)
     from topo_map.loader import MapError, ScenarioOverrides, load_map
     from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
     from stage_planner.core.evaluate import episode_seed
-    from stage_planner.core.stats import mean_ci95
     from stage_planner.planners.lookahead import RolloutLookahead
     from stage_planner.registry import PolicySpecError, resolve
     try:
@@ -90,34 +131,33 @@ def main(argv=None) -> int:
         return 2
     planner = RolloutLookahead(topo, base, cfg.samples)
     print('trial_lookahead config: ' + json.dumps(asdict(cfg)), file=sys.stderr, flush=True)
-    rng = np.random.default_rng(cfg.seed)
-    res = {'base': [], 'lookahead': []}
-    t0 = time.time()
     n_batches = -(-cfg.episodes // cfg.eval_batch)
+    res = load_done(cfg)                     # batch -> {'base': [...], 'lookahead': [...]} of a resumed run
+    t0, commit = time.time(), git_commit()
     for j in range(n_batches):
+        if j in res:
+            continue
+        res[j] = {}
         for who in ('base', 'lookahead'):
             env = SearchEnv(topo, EnvConfig(batch_size=cfg.eval_batch, seed=cfg.eval_seed))
             prng = np.random.default_rng(cfg.eval_seed + 1)
+            rng = np.random.default_rng([cfg.seed, j])     # per batch: a resumed run draws the same
             obs = env.reset(Scenario(seed=episode_seed(cfg.eval_seed, j)))
             while not env.done.all():
                 a = base.act(obs, prng, greedy=True) if who == 'base' else \
                     planner.actions(env.knowledge, obs, ~env.done, rng)
                 obs, _, _, _ = env.step(a)
-            res[who].append(env.capture_time.copy())
-        b, l = (np.concatenate(res[w])[:cfg.episodes] for w in ('base', 'lookahead'))
-        print(f'batch {j + 1}/{n_batches}: base {b.mean():.3f}, lookahead {l.mean():.3f} '
-              f'({len(b)} episodes, {time.time() - t0:.0f} s)', file=sys.stderr, flush=True)
-    b, l = (np.concatenate(res[w])[:cfg.episodes].astype(float) for w in ('base', 'lookahead'))
-    d_mean, d_half = mean_ci95(l - b)
-    rec = {'config': asdict(cfg), 'machine': machine_info(), 'wall_s': time.time() - t0,
-           'base': dict(zip(('mean', 'ci95'), mean_ci95(b))), 'lookahead': dict(zip(('mean', 'ci95'), mean_ci95(l))),
-           'paired_difference': {'mean': d_mean, 'ci95': d_half},
-           'command': invocation('trial_lookahead.py', argv)}
-    print(json.dumps(rec))
-    if cfg.out:
-        os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)
-        with open(cfg.out, 'w') as f:
-            json.dump(rec, f, indent=1)
+            res[j][who] = env.capture_time.tolist()
+        rec = record(cfg, res, n_batches, time.time() - t0, commit, argv)
+        print(f'batch {j + 1}/{n_batches}: base {rec["base"]["mean"]:.3f}, lookahead {rec["lookahead"]["mean"]:.3f} '
+              f'({rec["episodes_done"]} episodes, {time.time() - t0:.0f} s)', file=sys.stderr, flush=True)
+        if cfg.out:
+            os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)
+            with open(cfg.out + '.tmp', 'w') as f:
+                json.dump(rec, f, indent=1)
+            os.replace(cfg.out + '.tmp', cfg.out)
+    rec = record(cfg, res, n_batches, time.time() - t0, commit, argv)
+    print(json.dumps({k: v for k, v in rec.items() if k != 'capture_times'}))
     return 0
 
 

@@ -470,3 +470,18 @@ def test_bench_decision_latency_with_lookahead_reports_it():
                         'baseline:optimistic', '--lookahead-samples', '2', '--decisions', '3', '--max-episodes', '2')
     out = json.loads(r.stdout)
     assert r.returncode == 0 and out['lookahead_samples'] == 2 and out['decisions'] >= 3
+
+
+def test_trial_lookahead_resumes_a_partial_record_exactly(tmp_path):
+    out = tmp_path / 'rec.json'
+    args = ('--map', 'simple_case', '--policy', 'baseline:optimistic', '--episodes', '6', '--eval-batch', '4',
+            '--samples', '2', '--horizon', '20', '--out', str(out))
+    assert _run_in_process('trial_lookahead.py', *args).returncode == 0
+    full = json.loads(out.read_text())
+    assert full['complete'] and full['episodes_done'] == 6 and sorted(full['capture_times']) == ['0', '1']
+    assert full['benchmark_methods_same_episodes'] == {}      # simple_case is not in the benchmark
+    part = dict(full, capture_times={'0': full['capture_times']['0']}, complete=False)
+    out.write_text(json.dumps(part))                       # as if stopped after the first batch
+    assert _run_in_process('trial_lookahead.py', *args).returncode == 0
+    again = json.loads(out.read_text())
+    assert again['capture_times'] == full['capture_times'] and again['lookahead'] == full['lookahead']
