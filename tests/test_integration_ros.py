@@ -336,7 +336,8 @@ def test_bringup_wall_timeout_stops_everything(tmp_path, ros_env):
     res = bringup.run(cfg, timeout=5.0, quiet=True)
     assert res['state'] == 'wall_timeout' and res['exit'] == 1
     assert all(code is not None and code != -9 for code in res['exit_codes'].values()), res['exit_codes']
-    assert time.monotonic() - t0 < 20
+    # a hang guard, not a speed check: node start-up alone takes 20 s on a loaded 2-core machine
+    assert time.monotonic() - t0 < 90
 
 
 @pytest.mark.slow
