@@ -336,7 +336,7 @@ def test_bringup_wall_timeout_stops_everything(tmp_path, ros_env):
     res = bringup.run(cfg, timeout=5.0, quiet=True)
     assert res['state'] == 'wall_timeout' and res['exit'] == 1
     assert all(code is not None and code != -9 for code in res['exit_codes'].values()), res['exit_codes']
-    # a hang guard, not a speed check: node start-up alone takes 20 s on a loaded 2-core machine
+    # a hang guard, not a speed check: on a loaded machine node start-up alone can take tens of seconds
     assert time.monotonic() - t0 < 90
 
 
