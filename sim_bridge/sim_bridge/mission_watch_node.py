@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from stage_msgs_py.node_runner import bad_ros_args, fail
-from stage_msgs_py.ros import make_subscription
+from stage_msgs_py.ros import make_subscription, stopped_meanwhile
 
 
 class MissionWatch(Node):
@@ -55,6 +55,9 @@ def main(args: Optional[List[str]] = None) -> int:
         rclpy.spin_until_future_complete(node, node.done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if not stopped_meanwhile():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

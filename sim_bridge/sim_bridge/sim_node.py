@@ -51,7 +51,7 @@ from stage_msgs_py.codec import MessageError, check_against_map, from_json, same
 from stage_msgs_py.node_runner import MissionConflict, bad_ros_args, fail
 from stage_msgs_py.health import PERIOD_S as HEALTH_PERIOD_S
 from stage_msgs_py.qos import clock_qos, command_qos, diagnostics_qos, map_qos, markers_qos, sensor_qos, shared_state_qos
-from stage_msgs_py.ros import DiagnosticsPublisher, make_publisher
+from stage_msgs_py.ros import DiagnosticsPublisher, make_publisher, stopped_meanwhile
 from topo_map.loader import MapError, load_map, overrides_from_params
 
 from sim_bridge.bag_writer import FLUSH_PERIOD_S, BagWriter, of_other_mission
@@ -323,6 +323,9 @@ def main(args: Optional[List[str]] = None) -> int:
         return fail(e.prog, str(e))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if not stopped_meanwhile():
+            raise
     finally:
         if node is not None:
             node.close()            # the episode log's end record, the bag's metadata

@@ -166,3 +166,12 @@ def cli_node(name: str, ros_args):
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def stopped_meanwhile() -> bool:
+    """True once rclpy's context is shut down, as its SIGTERM handler does. A node's ``main`` asks
+    this when the node's constructor raised: stopped while it was still being built, the rclpy calls
+    in the constructor fail on the dead context, and that is the stop, not a fault to report with a
+    traceback."""
+    import rclpy
+    return not rclpy.ok()

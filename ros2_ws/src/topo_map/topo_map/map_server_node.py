@@ -34,7 +34,7 @@ from stage_msgs_py.codec import MISSION_RE
 from stage_msgs_py import topics
 from stage_msgs_py.node_runner import bad_ros_args, fail
 from stage_msgs_py.qos import map_qos, markers_qos
-from stage_msgs_py.ros import make_subscription
+from stage_msgs_py.ros import make_subscription, stopped_meanwhile
 from topo_map.loader import MapError, ScenarioOverrides, dump_map, load_map, overrides_from_params
 from topo_map.markers import MapView, build_markers
 from topo_map.share import share_path
@@ -222,6 +222,9 @@ def main(args: Optional[List[str]] = None) -> int:
         return fail(MapServer.PROG, str(e))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if not stopped_meanwhile():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
