@@ -430,7 +430,7 @@ class SearchEnv:
         if knowledge.static.n != s.n or knowledge.static.E != s.E or knowledge.static.N != s.N:
             raise ValueError('continue_from: the knowledge is of another map or team size')
         k = Knowledge(s, knowledge.positions[rows], knowledge.delta)
-        for name in ('status', 'belief', 't', 'mediators', 'dist', 'dist_opt'):
+        for name in Knowledge._ARRAYS:
             setattr(k, name, getattr(knowledge, name)[rows].copy())
         self.knowledge = k
         drawn = np.asarray(uniforms) < s.prior[None]

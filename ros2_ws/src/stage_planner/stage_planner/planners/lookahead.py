@@ -21,7 +21,7 @@ import numpy as np
 from topo_map.map_model import TopoMap
 
 from stage_planner.core.env import EnvConfig, Knowledge, SearchEnv
-from stage_planner.core.observation import Obs
+from stage_planner.core.observation import MapStatic, Obs
 from stage_planner.core.policy import Policy
 
 
@@ -88,7 +88,7 @@ class LookaheadPolicy:
 
     def __init__(self, topo: TopoMap, base: Policy, samples: int = 8, seed: int = 0):
         self.la = RolloutLookahead(topo, base, samples)
-        self.static = SearchEnv(topo, EnvConfig(batch_size=1)).static
+        self.static = MapStatic.from_topo(topo)
         self.seed, self.name = int(seed), self.la.name
 
     def act(self, obs: Obs, rng: np.random.Generator = None, greedy: bool = True) -> np.ndarray:
