@@ -72,15 +72,19 @@ def parse(argv) -> TrialConfig:
 
 
 def load_done(cfg: TrialConfig) -> dict:
-    """The batches an earlier run of the same config wrote to ``cfg.out`` (resume), else {}."""
+    """The batches an earlier run of the same config (episodes aside) wrote to ``cfg.out``, so a
+    stopped run resumes and a longer run extends a shorter one; else {}."""
     try:
         with open(cfg.out) as f:
             rec = json.load(f)
     except (OSError, ValueError):
         return {}
-    if rec.get('config') != asdict(cfg) or 'capture_times' not in rec:
+    same = {k: v for k, v in asdict(cfg).items() if k not in ('episodes', 'out')}
+    if 'capture_times' not in rec or {k: rec.get('config', {}).get(k) for k in same} != same:
         return {}
-    return {int(j): v for j, v in rec['capture_times'].items()}
+    # batch j's draws depend on j alone, so a record of fewer (or more) episodes serves its batches
+    n_batches = -(-cfg.episodes // cfg.eval_batch)
+    return {int(j): v for j, v in rec['capture_times'].items() if int(j) < n_batches}
 
 
 def same_episodes(cfg: TrialConfig, K: int) -> dict:

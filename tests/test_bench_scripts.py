@@ -485,3 +485,16 @@ def test_trial_lookahead_resumes_a_partial_record_exactly(tmp_path):
     assert _run_in_process('trial_lookahead.py', *args).returncode == 0
     again = json.loads(out.read_text())
     assert again['capture_times'] == full['capture_times'] and again['lookahead'] == full['lookahead']
+
+
+def test_trial_lookahead_extends_a_shorter_record_with_the_same_batches(tmp_path):
+    out, fresh = tmp_path / 'rec.json', tmp_path / 'fresh.json'
+    common = ('--map', 'simple_case', '--policy', 'baseline:optimistic', '--eval-batch', '4', '--samples', '2',
+              '--horizon', '20')
+    assert _run_in_process('trial_lookahead.py', *common, '--episodes', '4', '--out', str(out)).returncode == 0
+    first = json.loads(out.read_text())['capture_times']['0']
+    assert _run_in_process('trial_lookahead.py', *common, '--episodes', '8', '--out', str(out)).returncode == 0
+    assert _run_in_process('trial_lookahead.py', *common, '--episodes', '8', '--out', str(fresh)).returncode == 0
+    longer, direct = json.loads(out.read_text()), json.loads(fresh.read_text())
+    assert longer['capture_times']['0'] == first and longer['episodes_done'] == 8 and longer['complete']
+    assert longer['capture_times'] == direct['capture_times']

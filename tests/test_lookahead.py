@@ -3,11 +3,11 @@ lookahead planner (stage_planner.planners.lookahead)."""
 import numpy as np
 import pytest
 
-from topo_map.loader import load_map
+from topo_map.loader import ScenarioOverrides, load_map
 
 from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
 from stage_planner.core.rollout import enumerate_cases, run_cases, summarise
-from stage_planner.planners.lookahead import RolloutLookahead, expected_remaining_time
+from stage_planner.planners.lookahead import RolloutLookahead, expected_remaining_time, graph_outcomes
 from stage_planner.registry import resolve
 
 
@@ -94,8 +94,8 @@ def test_lookahead_moves_are_valid_and_never_read_the_truth(simple):
 
 
 def test_lookahead_improves_on_its_base_in_every_case(simple):
-    # the rollout property (lookahead over exact continuation values is never worse than its base),
-    # here with 64 draws of the map's one vulnerable edge: close to exact, and the cases enumerated
+    # the rollout property (lookahead over exact continuation values is never worse than its base):
+    # the map's one vulnerable edge has 2 outcomes, both scored, and the cases are enumerated
     base = resolve('baseline:optimistic', simple)
     cases = enumerate_cases(simple)
 
@@ -147,5 +147,62 @@ def test_lookahead_policy_is_a_policy_deterministic_in_the_observation(simple):
     a = pol.act(obs, np.random.default_rng(1))
     np.testing.assert_array_equal(a, pol.act(obs, np.random.default_rng(2)))   # the rng passed is not used
     assert np.take_along_axis(obs.action_mask, a[..., None], axis=2).all()
-    r1, r2 = (evaluate(simple, p, 40, seed=1, batch=20).mean_capture_time for p in (pol, base))
-    assert r1 <= r2
+    # exact continuation values (one vulnerable edge, 4 >= 2 outcomes): better on average; a short
+    # list can go either way, so enough episodes for the mean
+    r1, r2 = (evaluate(simple, p, 400, seed=1, batch=200).mean_capture_time for p in (pol, base))
+    assert r1 < r2
+
+
+def _office_mid_episode(B=3, steps=3):
+    topo = load_map('office', ScenarioOverrides(num_robots=3))
+    env, obs, base = _mid_episode(topo, steps=steps, B=B, seed=5)
+    return topo, env, obs, base
+
+
+def test_graph_outcomes_are_every_outcome_with_its_prior_weight_when_few_else_merged_draws():
+    topo, env, obs, _ = _office_mid_episode(B=4, steps=2)
+    k, s = env.knowledge, env.static
+    eps = np.arange(env.B)
+    unc = (k.status == 0) & s.vulnerable[None]
+    n_out = 2 ** unc.sum(axis=1)
+    uni, w, start, count = graph_outcomes(k, eps, 16, np.random.default_rng(0))     # 4 edges: 16 >= all
+    np.testing.assert_array_equal(count, n_out)
+    for b in eps:
+        rows = slice(start[b], start[b] + count[b])
+        passable = uni[rows] < s.prior[None]
+        pats = {tuple(p) for p in passable[:, unc[b]]}
+        assert len(pats) == n_out[b]                                   # each joint outcome once
+        want = np.prod(np.where(passable[:, unc[b]], s.prior[unc[b]], 1 - s.prior[unc[b]]), axis=1)
+        np.testing.assert_allclose(w[rows], want)
+        assert w[rows].sum() == pytest.approx(1.0)
+    uni, w, start, count = graph_outcomes(k, eps, 3, np.random.default_rng(0))      # too many: 3 draws
+    assert (count <= 3).all() and (count[n_out > 3] >= 1).all()
+    for b in eps:
+        assert w[start[b]:start[b] + count[b]].sum() == pytest.approx(1.0)
+        np.testing.assert_allclose(w[start[b]:start[b] + count[b]] * 3, np.round(w[start[b]:start[b] + count[b]] * 3))
+
+
+def _team_move_cost(topo, env, base, first):
+    """[B] exact expected remaining time of the team moves ``first [B, N]``, then the base."""
+    uni, w, start, count = graph_outcomes(env.knowledge, np.arange(env.B), 64, np.random.default_rng(0))
+    owner = np.repeat(np.arange(env.B), count)
+    sim = SearchEnv(topo, EnvConfig(batch_size=len(owner), expected_capture=True))
+    o = sim.continue_from(env.knowledge, owner, uni)
+    t = expected_remaining_time(sim, o, first[owner], base, np.random.default_rng(0))
+    return np.bincount(owner, weights=w * t, minlength=env.B)
+
+
+def test_exact_lookahead_is_rng_free_no_worse_than_its_base_and_the_last_robot_best_responds():
+    topo, env, obs, base = _office_mid_episode()
+    la = RolloutLookahead(topo, base, samples=16)        # 4 vulnerable edges: every outcome scored
+    a = la.actions(env.knowledge, obs, ~env.done, np.random.default_rng(1))
+    np.testing.assert_array_equal(a, la.actions(env.knowledge, obs, ~env.done, np.random.default_rng(2)))
+    cost = _team_move_cost(topo, env, base, a)
+    assert (cost <= _team_move_cost(topo, env, base, base.act(obs, np.random.default_rng(0))) + 1e-9).all()
+    last = env.static.N - 1
+    for slot in range(env.static.A):                     # no other move of the last robot is better
+        ok = obs.action_mask[:, last, slot]
+        other = a.copy()
+        other[ok, last] = slot
+        if ok.any():
+            assert (cost[ok] <= _team_move_cost(topo, env, base, other)[ok] + 1e-9).all()

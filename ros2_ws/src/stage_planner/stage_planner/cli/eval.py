@@ -8,7 +8,7 @@ evaluator (:func:`stage_planner.core.evaluate.evaluate`: same ``--seed``/``--bat
 ``--baseline`` takes every planner of :mod:`stage_planner.registry`: optimistic, conservative,
 random, exact (stationary targets), milp (receding-horizon MILP; its options as ``--milp-*``).
 ``--lookahead M`` evaluates the rollout lookahead over the chosen policy or planner
-(:class:`stage_planner.planners.lookahead.LookaheadPolicy`, M graph draws per candidate move).
+(:class:`stage_planner.planners.lookahead.LookaheadPolicy`, at most M graphs per candidate move).
 """
 from __future__ import annotations
 
@@ -46,8 +46,9 @@ def build_parser() -> OneLineParser:
     ap.add_argument('--swap-capture', action='store_true', help='also count robot/target edge swaps')
     ap.add_argument('--json', action='store_true', help='print one JSON object')
     ap.add_argument('--lookahead', type=int, default=0, metavar='M',
-                    help='one-step rollout lookahead over the policy/planner, M graph draws per candidate '
-                         'move (default 0: off; greedy only)')
+                    help='one-step rollout lookahead over the policy/planner, at most M graphs per candidate '
+                         'move: every outcome of the unknown edges if at most M, else M prior draws '
+                         '(default 0: off; greedy only)')
     add_override_args(ap)
     g = ap.add_argument_group('MILP planner (--baseline milp)')
     defaults = MilpConfig()

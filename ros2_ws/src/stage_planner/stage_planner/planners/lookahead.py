@@ -1,26 +1,30 @@
 """One-step lookahead over a base policy's simulated continuations (policy improvement by rollout).
 
 At a team step each robot in turn (the earlier robots' new moves fixed, the later ones' from the
-base policy) scores every valid move by ``samples`` continuations of the base policy from the
-team's knowledge (:meth:`SearchEnv.continue_from`: unknown edges drawn from their prior, the
-target's posterior propagated exactly on each drawn graph), and takes the move with the lowest mean
-expected capture time. All candidates of an episode share the same graph draws (common random
-numbers), so their difference is not drowned by the draws' noise. Only the team's knowledge is
+base policy) scores every valid move by continuations of the base policy from the team's knowledge
+(:meth:`SearchEnv.continue_from`: the target's posterior propagated exactly on each graph), and
+takes the move with the lowest expected capture time. The graphs are every joint outcome of the
+unknown edges, weighted by its prior, when there are at most ``samples`` of them (the expectation
+is then exact), else ``samples`` prior draws (:func:`graph_outcomes`). All candidates of an episode
+share the same graphs (common random numbers), so their difference is not drowned by the draws'
+noise. Only the team's knowledge is
 read, never an episode's true statuses or target: this is a planner, usable wherever the knowledge
 is at hand.
 
-Cost per team step: ``sum_i (valid moves of robot i) x samples`` continuations of at most T steps
-of the base policy, batched in one env per robot.
+Cost per team step: at most ``sum_i (valid moves of robot i) x samples`` continuations of at most T
+steps of the base policy, batched in one env per robot; the base's own move of robots after the
+first is not re-simulated (it is the team move already scored).
 """
 from __future__ import annotations
 
 import hashlib
+from typing import Tuple
 
 import numpy as np
 
 from topo_map.map_model import TopoMap
 
-from stage_planner.core.env import EnvConfig, Knowledge, SearchEnv
+from stage_planner.core.env import UNKNOWN, EnvConfig, Knowledge, SearchEnv
 from stage_planner.core.observation import MapStatic, Obs
 from stage_planner.core.policy import Policy
 
@@ -41,9 +45,43 @@ def expected_remaining_time(sim: SearchEnv, obs: Obs, first: np.ndarray, base: P
     return total
 
 
+def graph_outcomes(knowledge: Knowledge, episodes: np.ndarray, samples: int,
+                   rng: np.random.Generator) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The graphs a continuation of each of ``episodes [K]`` is scored on, with their weights.
+
+    An episode whose uncertain edges (UNKNOWN, vulnerable, prior strictly between 0 and 1) have at
+    most ``samples`` joint outcomes gets every outcome, weighted by its prior probability: the
+    expectation is then exact. Otherwise it gets ``samples`` prior draws, equal draws merged (their
+    weights added). Returns ``uniforms [S, E]`` (passable iff ``u < prior``, as
+    :meth:`SearchEnv.continue_from` reads them), ``weight [S]`` (summing to 1 per episode),
+    ``start [K]`` and ``count [K]``: episode k's outcomes are rows ``start[k] : start[k] + count[k]``.
+    ``rng`` is drawn from the same amount whatever the knowledge, so common random numbers hold.
+    """
+    s = knowledge.static
+    prior = s.prior
+    draws = rng.random((len(episodes), samples, s.E))
+    uncertain = (knowledge.status[episodes] == UNKNOWN) & s.vulnerable[None] & (prior > 0) & (prior < 1)
+    us, ws, count = [], [], np.zeros(len(episodes), np.int64)
+    for k in range(len(episodes)):
+        unc = np.flatnonzero(uncertain[k])
+        if 2 ** len(unc) <= samples:
+            bits = (np.arange(2 ** len(unc))[:, None] >> np.arange(len(unc))[None]) & 1   # [C, U], 1 = passable
+            u = np.full((len(bits), s.E), 0.5)
+            u[:, unc] = 1.0 - bits
+            w = np.prod(np.where(bits == 1, prior[unc], 1.0 - prior[unc]), axis=1)
+        else:
+            _, first, n_equal = np.unique(draws[k][:, unc] < prior[unc], axis=0, return_index=True,
+                                          return_counts=True)
+            u, w = draws[k][first], n_equal / samples
+        us.append(u)
+        ws.append(w)
+        count[k] = len(w)
+    return np.concatenate(us), np.concatenate(ws), np.cumsum(count) - count, count
+
+
 class RolloutLookahead:
-    """Lookahead planner over ``base`` (a trained actor or a shipped planner); ``samples`` graph
-    draws per episode and step."""
+    """Lookahead planner over ``base`` (a trained actor or a shipped planner); at most ``samples``
+    graphs per episode and step (:func:`graph_outcomes`)."""
 
     def __init__(self, topo: TopoMap, base: Policy, samples: int = 8):
         if not isinstance(samples, int) or samples < 1:
@@ -58,6 +96,41 @@ class RolloutLookahead:
         live = np.flatnonzero(live)
         if not len(live):
             return chosen
+        uni, weight, start, count = graph_outcomes(knowledge, live, self.samples, rng)
+        slot = np.full(knowledge.B, -1)
+        slot[live] = np.arange(len(live))
+        best_cost = None                 # [len(live)] cost of the team moves chosen so far
+        for i in range(knowledge.static.N):
+            rows, cand = np.nonzero(obs.action_mask[live, i])    # every valid move of robot i
+            rows = live[rows]
+            known = None
+            if best_cost is not None:    # the base's move of robot i: the team moves already scored
+                known = cand == chosen[rows, i]
+                rows, cand = rows[~known], cand[~known]
+            k = slot[rows]
+            lens = count[k]
+            pair = np.repeat(np.arange(len(rows)), lens)             # candidate of each continuation
+            outcome = np.arange(lens.sum()) - np.repeat(np.cumsum(lens) - lens, lens) + np.repeat(start[k], lens)
+            first = chosen[rows[pair]].copy()
+            first[:, i] = cand[pair]
+            cost = np.zeros(len(rows))
+            if len(pair):
+                sim = SearchEnv(self.topo, EnvConfig(batch_size=len(pair), horizon=knowledge.static.T,
+                                                     expected_capture=True))
+                t0 = sim.continue_from(knowledge, rows[pair], uni[outcome])
+                steps = expected_remaining_time(sim, t0, first, self.base, rng)
+                cost = np.bincount(pair, weights=weight[outcome] * steps, minlength=len(rows))
+            if best_cost is not None:
+                rows, cand = np.concatenate([rows, live]), np.concatenate([cand, chosen[live, i]])
+                cost = np.concatenate([cost, best_cost])
+            # lowest cost per episode (ties: the lowest slot)
+            order = np.lexsort((cand, cost, rows))
+            first_of = np.ones(len(order), bool)
+            first_of[1:] = rows[order][1:] != rows[order][:-1]
+            best = order[first_of]
+            chosen[rows[best], i] = cand[best]
+            best_cost = cost[best]
+        return chosen
         E, N, M = knowledge.static.E, knowledge.static.N, self.samples
         u = rng.random((knowledge.B, M, E))                     # graph draws, shared by all candidates
         for i in range(N):

@@ -82,8 +82,9 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P('map', str, 'shipped map name or path to a map YAML'),
     _P('policy', str, "checkpoint: a .pt path or a shipped policy name relative to the policies directory "
                       "(lab_demo/seed0; any working directory); or 'baseline:<name>'"),
-    _P('lookahead_samples', int, 'rollout lookahead over the policy (planners/lookahead.py): graph draws per '
-       'candidate move at each decision; 0 = off. Each decision then simulates (valid moves x draws) '
+    _P('lookahead_samples', int, 'rollout lookahead over the policy (planners/lookahead.py): at most this many '
+       'graphs per candidate move at each decision (every outcome of the unknown edges when there are at '
+       'most this many, else this many prior draws); 0 = off. Each decision then simulates (valid moves x graphs) '
        'continuations of up to T policy steps and blocks the node meanwhile (seconds with a learned '
        'policy: measured latencies in results/learner_trials/README.md)', low=0),
     _P('passable_prob', float, 'prior passability of every vulnerable edge (at most 1); < 0 = as in the map'),
