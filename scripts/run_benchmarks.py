@@ -9,6 +9,11 @@ every method is evaluated on the SAME episodes: batch j of ``--eval-batch`` epis
 per batch, independent of the policy), so a method evaluated on fewer episodes (``--milp-episodes``,
 ``--learned-episodes``) sees a prefix of the same episode list.
 
+``stage_lookahead`` (not run by default: ``--methods stage_lookahead``) is the rollout lookahead
+(``stage_planner.planners.lookahead``, ``--lookahead-samples`` graphs per candidate move) over each
+STAGE seed's policy, evaluated on the first ``--lookahead-episodes`` episodes of the same list; it
+runs after every other configuration, and is run again when its STAGE policy changes.
+
 Resumable: each configuration writes ``<out>/raw/<map>_n<N>_<method>[_s<seed>].json`` and is skipped
 when that file exists (a trained ``.pt`` with its card is reused). At the end (and with
 ``--report-only``) the raw files are aggregated into ``<out>/benchmarks.{md,csv,png}``.
@@ -47,7 +52,8 @@ SHORT_YAML = os.path.join(CONFIG_DIR, 'bench_train.yaml')     # --smoke: no MILP
 PLANNERS = ('optimistic', 'conservative')
 LEARNED = ('stage', 'structure_blind')
 METHODS = LEARNED + PLANNERS + ('milp',)
-LABEL = {'stage': 'STAGE', 'structure_blind': 'structure-blind (CE-PG-like)', 'optimistic': 'optimistic SP',
+DERIVED = ('stage_lookahead',)     # over a trained STAGE policy; outside the full grid, run on request
+LABEL = {'stage_lookahead': 'STAGE + lookahead', 'stage': 'STAGE', 'structure_blind': 'structure-blind (CE-PG-like)', 'optimistic': 'optimistic SP',
          'conservative': 'conservative SP', 'milp': 'MILP (MESPP, receding horizon)'}
 FULL = {'maps': ['office', 'museum'], 'team_sizes': [2, 3, 4, 5], 'seeds': 3, 'episodes': 1000}
 
@@ -63,6 +69,8 @@ class BenchConfig:
     episodes: int = 1000            # evaluation episodes per method (planners)
     milp_episodes: Optional[int] = None     # MILP episodes (prefix of the same list); None = episodes
     learned_episodes: Optional[int] = None  # STAGE / blind episodes per seed; None = episodes
+    lookahead_episodes: Optional[int] = None  # STAGE + lookahead episodes per seed; None = episodes
+    lookahead_samples: int = 16     # RolloutLookahead samples: graphs per candidate move (16: every outcome of 4 edges)
     eval_seed: int = 7              # fixed evaluation seed (batch j is reset with seed eval_seed*1000+j)
     eval_batch: int = 50            # episodes per evaluation batch (the unit of the shared episode list)
     horizon: int = 30               # T (uncaptured counts T)
@@ -85,6 +93,8 @@ class BenchConfig:
             return min(self.milp_episodes, self.episodes)
         if method in LEARNED and self.learned_episodes:
             return min(self.learned_episodes, self.episodes)
+        if method in DERIVED and self.lookahead_episodes:
+            return min(self.lookahead_episodes, self.episodes)
         return self.episodes
 
     def is_full(self) -> bool:
@@ -106,6 +116,8 @@ def parse_args(argv=None) -> BenchConfig:
     ap.add_argument('--episodes', type=int)
     ap.add_argument('--milp-episodes', type=int)
     ap.add_argument('--learned-episodes', type=int)
+    ap.add_argument('--lookahead-episodes', type=int, help='stage_lookahead: episodes per seed (a prefix of the list)')
+    ap.add_argument('--lookahead-samples', type=int, help='stage_lookahead: graphs per candidate move (default 16)')
     ap.add_argument('--eval-seed', type=int)
     ap.add_argument('--eval-batch', type=int)
     ap.add_argument('--train-config', metavar='FILE.yaml')
@@ -129,7 +141,8 @@ def parse_args(argv=None) -> BenchConfig:
         cfg = dataclasses.replace(cfg, maps=['simple_case'], team_sizes=[2], seeds=1, episodes=50,
                                   milp_episodes=10, train_updates=2, train_batch=8, eval_batch=25,
                                   horizon=20, milp_horizon=3, jobs=1, smoke=True, train_config=SHORT_YAML)
-    for k in ('maps', 'team_sizes', 'seeds', 'episodes', 'milp_episodes', 'learned_episodes', 'eval_seed',
+    for k in ('maps', 'team_sizes', 'seeds', 'episodes', 'milp_episodes', 'learned_episodes', 'lookahead_episodes',
+              'lookahead_samples', 'eval_seed',
               'eval_batch', 'train_config', 'train_updates', 'train_minutes', 'train_batch', 'milp_horizon',
               'milp_time_limit', 'methods', 'jobs', 'ray', 'out', 'policies'):
         v = getattr(a, k)
@@ -142,13 +155,15 @@ def parse_args(argv=None) -> BenchConfig:
 def check(cfg: BenchConfig) -> None:
     from topo_map.loader import MapError, load_map
     for m in cfg.methods:
-        if m not in METHODS:
-            raise UsageError(f'--methods: unknown method {m!r} (choose from {", ".join(METHODS)})')
+        if m not in METHODS + DERIVED:
+            raise UsageError(f'--methods: unknown method {m!r} (choose from {", ".join(METHODS + DERIVED)})')
     for name, v, lo in (('--seeds', cfg.seeds, 1), ('--episodes', cfg.episodes, 1), ('--jobs', cfg.jobs, 1),
                         ('--eval-batch', cfg.eval_batch, 1), ('--milp-horizon', cfg.milp_horizon, 1),
-                        ('--milp-episodes', cfg.milp_episodes or 1, 1),
-                        ('--learned-episodes', cfg.learned_episodes or 1, 1),
-                        ('--train-updates', cfg.train_updates or 1, 1)):
+                        ('--milp-episodes', 1 if cfg.milp_episodes is None else cfg.milp_episodes, 1),
+                        ('--learned-episodes', 1 if cfg.learned_episodes is None else cfg.learned_episodes, 1),
+                        ('--lookahead-episodes', 1 if cfg.lookahead_episodes is None else cfg.lookahead_episodes, 1),
+                        ('--lookahead-samples', cfg.lookahead_samples, 1),
+                        ('--train-updates', 1 if cfg.train_updates is None else cfg.train_updates, 1)):
         if v < lo:
             raise UsageError(f'{name} must be >= {lo}, got {v}')
     if any(n < 1 for n in cfg.team_sizes):
@@ -162,7 +177,7 @@ def check(cfg: BenchConfig) -> None:
             import ray  # noqa: F401
         except ImportError:
             raise UsageError('--ray needs the ray package (pip install ray; it is in requirements.txt)') from None
-    if any(m in LEARNED for m in cfg.methods) and not os.path.isfile(cfg.train_config):
+    if any(m in LEARNED + DERIVED for m in cfg.methods) and not os.path.isfile(cfg.train_config):
         raise UsageError(f'--train-config: no such file {cfg.train_config}')
     for m in cfg.maps:
         try:
@@ -232,14 +247,38 @@ def trained_with(path: str, tc) -> bool:
     return bool(shared) and all(card[k] == want[k] for k in shared)
 
 
-def is_done(cfg: BenchConfig, task: tuple) -> bool:
-    """A configuration is done when its raw file exists and, for a learned method, its policy was
-    trained with this run's training config (resuming after a recipe change re-trains)."""
-    map_name, N, method, seed = task
-    if not os.path.isfile(raw_path(cfg, *task)):
-        return False
+def file_sha256(path: str) -> str:
+    import hashlib
+    with open(path, 'rb') as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def is_current(cfg: BenchConfig, row: dict, map_name: str) -> bool:
+    """A result of this run's recipe: a learned method's policy was trained with this run's training
+    config; a lookahead result was computed over the STAGE policy now on disk with this run's samples."""
+    method, N, seed = row['method'], row['team_size'], row['seed']
+    if method in DERIVED:
+        path = policy_path(cfg, map_name, N, 'stage', seed)
+        return (trained_with(path, learned_config(cfg, map_name, 'stage', seed))
+                and row.get('lookahead_samples') == cfg.lookahead_samples
+                and row.get('policy_sha256') == file_sha256(path))
     return method not in LEARNED or trained_with(policy_path(cfg, map_name, N, method, seed),
                                                  learned_config(cfg, map_name, method, seed))
+
+
+def is_done(cfg: BenchConfig, task: tuple) -> bool:
+    """A configuration is done when its raw file exists and is current (:func:`is_current`):
+    resuming after a recipe change re-trains, after a re-training re-runs the lookahead."""
+    map_name, N, method, seed = task
+    path = raw_path(cfg, *task)
+    if not os.path.isfile(path):
+        return False
+    if method in DERIVED:
+        with open(path) as f:
+            row = json.load(f)
+    else:
+        row = {'method': method, 'team_size': N, 'seed': seed}
+    return is_current(cfg, row, map_name)
 
 
 def train_learned(cfg: BenchConfig, topo, map_name: str, method: str, seed: int, path: str) -> dict:
@@ -279,6 +318,15 @@ def run_task(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optiona
                           'train_wall_s': card.get('wall_time_s'), 'reused_checkpoint': True})
         policy = load_policy(path, topo)
         extra['policy'] = repo_path(path)
+    elif method in DERIVED:
+        from stage_planner.learning.checkpoint import load_policy
+        from stage_planner.planners.lookahead import LookaheadPolicy
+        path = policy_path(cfg, map_name, N, 'stage', seed)
+        if not trained_with(path, learned_config(cfg, map_name, 'stage', seed)):
+            raise RuntimeError(f'{method}: no STAGE policy trained with this recipe at {path}')
+        policy = LookaheadPolicy(topo, load_policy(path, topo), cfg.lookahead_samples)
+        extra.update({'policy': repo_path(path), 'policy_sha256': file_sha256(path),
+                      'lookahead_samples': cfg.lookahead_samples})
     elif method == 'milp':
         from stage_planner.planners.milp_planner import MilpConfig, MilpPlanner
         policy = MilpPlanner(topo, MilpConfig(horizon=cfg.milp_horizon, time_limit=cfg.milp_time_limit,
@@ -313,10 +361,12 @@ def run_task(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optiona
 def tasks_for(cfg: BenchConfig) -> List[tuple]:
     out = []
     # cheap methods first so a partial run already has a full planner table
-    order = [m for m in ('optimistic', 'conservative', 'milp', 'stage', 'structure_blind') if m in cfg.methods]
+    # (the lookahead last: it needs the STAGE policies, and run_all runs it after the rest)
+    order = [m for m in ('optimistic', 'conservative', 'milp', 'stage', 'structure_blind', 'stage_lookahead')
+             if m in cfg.methods]
     for method in order:
         # seed-major for the learned methods: a partial run already has one seed of every configuration
-        for seed in (range(cfg.seeds) if method in LEARNED else [None]):
+        for seed in (range(cfg.seeds) if method in LEARNED + DERIVED else [None]):
             for map_name in cfg.maps:
                 for N in cfg.team_sizes:
                     out.append((map_name, N, method, seed))
@@ -337,9 +387,7 @@ def load_raw(cfg: BenchConfig, stale: Optional[List[str]] = None) -> List[dict]:
             if fn.endswith('.json'):
                 with open(os.path.join(d, fn)) as f:
                     r = json.load(f)
-                if r['method'] in LEARNED and not trained_with(
-                        policy_path(cfg, r.get('map_arg', r['map']), r['team_size'], r['method'], r['seed']),
-                        learned_config(cfg, r.get('map_arg', r['map']), r['method'], r['seed'])):
+                if not is_current(cfg, r, r.get('map_arg', r['map'])):
                     if stale is not None:
                         stale.append(fn)
                     continue
@@ -387,7 +435,7 @@ def write_png(agg: List[dict], path: str) -> None:
     maps = sorted({r['map'] for r in agg}, key=lambda m: (FULL['maps'].index(m) if m in FULL['maps'] else 9, m))
     fig, axes = plt.subplots(1, len(maps), figsize=(5.2 * len(maps), 3.8), squeeze=False)
     for ax, m in zip(axes[0], maps):
-        for k, method in enumerate(METHODS):
+        for k, method in enumerate(METHODS + DERIVED):
             rs = sorted((r for r in agg if r['map'] == m and r['method'] == method), key=lambda r: r['team_size'])
             if not rs:
                 continue
@@ -417,31 +465,17 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
         return 'STAGE has no results in this run yet, so no comparison can be made.'
     if not any((mm, NN) in cells for (mm, NN, om) in by if om != 'stage'):
         return 'No other method was run in the configurations STAGE was run in, so no comparison can be made.'
-    vs_milp, vs_opt, not_lowest = [], [], []
+    not_lowest = []
     for m, N in cells:
         st = by[(m, N, 'stage')]
-        mi, op = by.get((m, N, 'milp')), by.get((m, N, 'optimistic'))
-        if mi is not None:
-            d = st['mean_capture_time'] - mi['mean_capture_time']
-            vs_milp.append((m, N, 'below' if d <= 0 else ('inside' if d <= mi['ci95'] else 'above'),
-                            st['mean_capture_time'], mi['mean_capture_time']))
-        if op is not None:
-            vs_opt.append((m, N, 100.0 * (1.0 - st['mean_capture_time'] / op['mean_capture_time'])))
-        others = [(o['mean_capture_time'], om) for (mm, NN, om), o in by.items() if (mm, NN) == (m, N) and om != 'stage']
+        others = [(o['mean_capture_time'], om) for (mm, NN, om), o in by.items()
+                  if (mm, NN) == (m, N) and om not in ('stage',) + DERIVED]
         if others and min(others)[0] < st['mean_capture_time']:
             not_lowest.append(f'{m} N={N} ({LABEL[min(others)[1]]} {min(others)[0]:.2f} vs {st["mean_capture_time"]:.2f})')
-    parts = []
-    if vs_milp:
-        le = sum(v[2] == 'below' for v in vs_milp)
-        ci = sum(v[2] == 'inside' for v in vs_milp)
-        parts.append(f'STAGE vs the MILP: at or below it in {le} of {len(vs_milp)} configurations, above it but inside '
-                     f'its 95 % CI in {ci}, above its CI in {len(vs_milp) - le - ci}'
-                     + ''.join(f'; {m} N={N} {st:.2f} vs {mi:.2f}' for m, N, how, st, mi in vs_milp if how == 'above'))
-    if vs_opt:
-        ten = sum(g >= 10.0 for _, _, g in vs_opt)
-        parts.append(f'at least 10 % below the optimistic planner in {ten} of {len(vs_opt)} ('
-                     + ', '.join(f'{m} N={N} {abs(g):.0f} % {"below" if g >= 0 else "above"}' for m, N, g in vs_opt)
-                     + ')')
+    mean = lambda m, N, meth: (by[(m, N, meth)]['mean_capture_time'], by[(m, N, meth)]['ci95']) \
+        if (m, N, meth) in by else None
+    parts = target_clauses('STAGE', [(m, N, by[(m, N, 'stage')]['mean_capture_time'], mean(m, N, 'milp'),
+                                      mean(m, N, 'optimistic')) for m, N in cells])
     parts.append('lowest of all methods in ' + (f'every configuration run' if not not_lowest else
                  f'{len(cells) - len(not_lowest)} of {len(cells)}; not lowest in ' + '; '.join(not_lowest)))
     stage_rows = [r for r in rows if r['method'] == 'stage']
@@ -460,6 +494,50 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
     on = (f'{sizes[0]}-node map' if len(sizes) == 1 else f'{sizes[0]}-{sizes[-1]} node maps') if sizes else ''
     maps = f' On the {on} the target starts on {prior_support(rows)}.' if on else ''
     return '; '.join(parts) + '. ' + how + curve_sentence(rows) + '.' + maps
+
+
+def target_clauses(name: str, cells: List[tuple]) -> List[str]:
+    """The benchmark's targets for one method, as clauses: ``cells`` are ``(map, N, mean, (MILP mean,
+    CI) or None, (optimistic mean, CI) or None)``, all on the same episodes."""
+    vs_milp = [(m, N, 'below' if x <= mi[0] else ('inside' if x - mi[0] <= mi[1] else 'above'), x, mi[0])
+               for m, N, x, mi, _ in cells if mi is not None]
+    vs_opt = [(m, N, 100.0 * (1.0 - x / op[0])) for m, N, x, _, op in cells if op is not None]
+    parts = []
+    if vs_milp:
+        le = sum(v[2] == 'below' for v in vs_milp)
+        ci = sum(v[2] == 'inside' for v in vs_milp)
+        parts.append(f'{name} vs the MILP: at or below it in {le} of {len(vs_milp)} configurations, above it but inside '
+                     f'its 95 % CI in {ci}, above its CI in {len(vs_milp) - le - ci}'
+                     + ''.join(f'; {m} N={N} {st:.2f} vs {mi:.2f}' for m, N, how, st, mi in vs_milp if how == 'above'))
+    if vs_opt:
+        ten = sum(g >= 10.0 for _, _, g in vs_opt)
+        parts.append(f'at least 10 % below the optimistic planner in {ten} of {len(vs_opt)} ('
+                     + ', '.join(f'{m} N={N} {abs(g):.0f} % {"below" if g >= 0 else "above"}' for m, N, g in vs_opt)
+                     + ')')
+    return parts
+
+
+def lookahead_sentence(rows: List[dict], cfg: BenchConfig) -> str:
+    """The benchmark's targets for STAGE + lookahead, each configuration against the MILP and the
+    optimistic planner on the same first K episodes (K = the lookahead's episodes per seed); '' when
+    it was not run."""
+    from stage_planner.core.stats import mean_ci95
+    cells = []
+    for m, N in sorted({(r['map'], r['team_size']) for r in rows if r['method'] in DERIVED}):
+        la = [r for r in rows if (r['map'], r['team_size'], r['method']) == (m, N, 'stage_lookahead')]
+        K = min(len(r['capture_times']) for r in la)
+        ref = {r['method']: r for r in rows if (r['map'], r['team_size']) == (m, N) and r['method'] in ('milp', 'optimistic')}
+        same = {meth: mean_ci95(r['capture_times'][:K]) for meth, r in ref.items() if len(r['capture_times']) >= K}
+        x = float(np.mean(np.concatenate([np.asarray(r['capture_times'][:K], float) for r in la])))
+        cells.append((m, N, x, same.get('milp'), same.get('optimistic')))
+    if not cells:
+        return ''
+    seeds = sorted({r['seed'] for r in rows if r['method'] in DERIVED})
+    Ks = sorted({len(r['capture_times']) for r in rows if r['method'] in DERIVED})
+    return ('; '.join(target_clauses('STAGE + lookahead', cells))
+            + f' (each on the first {Ks[0] if len(Ks) == 1 else f"{Ks[0]}-{Ks[-1]}"} episodes of the list, seeds '
+            f'{", ".join(map(str, seeds))}, against the planners on the same episodes; '
+            f'`stage_planner.planners.lookahead` with {cfg.lookahead_samples} graphs per candidate move).')
 
 
 def milp_vs_planners(agg: List[dict]) -> str:
@@ -591,16 +669,17 @@ def prefix_tables(rows: List[dict], maps, sizes, present) -> List[str]:
     return L
 
 
-def paired_table(rows: List[dict], maps, sizes) -> List[str]:
-    """STAGE minus the MILP and minus the optimistic planner, episode by episode on the same episodes
-    (each STAGE seed against the planner's run of the same list), mean and 95 % CI of the difference:
-    tighter than comparing two unpaired CIs, because the episodes' difficulty cancels."""
+def paired_table(rows: List[dict], maps, sizes, method: str = 'stage') -> List[str]:
+    """``method`` (STAGE by default) minus the MILP and minus the optimistic planner, episode by
+    episode on the same episodes (each seed against the planner's run of the same list), mean and 95 %
+    CI of the difference: tighter than comparing two unpaired CIs, because the episodes' difficulty
+    cancels."""
     from stage_planner.core.stats import mean_ci95
     out = []
     for m in maps:
         for N in sizes:
             here = [r for r in rows if r['map'] == m and r['team_size'] == N]
-            stage = [r for r in here if r['method'] == 'stage']
+            stage = [r for r in here if r['method'] == method]
             cells = []
             for other in ('milp', 'optimistic'):
                 o = next((r for r in here if r['method'] == other), None)
@@ -615,8 +694,9 @@ def paired_table(rows: List[dict], maps, sizes) -> List[str]:
                 out.append(f'| {m} | {N} | ' + ' | '.join(cells) + ' |')
     if not out:
         return []
-    return ['Paired on the same episodes (negative: STAGE is faster):', '',
-            '| map | N | STAGE - MILP | STAGE - optimistic SP |', '|---|---|---|---|', *out, '']
+    name = LABEL[method].split(' (')[0]
+    return [f'Paired on the same episodes (negative: {name} is faster):', '',
+            f'| map | N | {name} - MILP | {name} - optimistic SP |', '|---|---|---|---|', *out, '']
 
 
 def row_map_args(row: dict) -> List[str]:
@@ -655,7 +735,7 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
     cpu_s = sum(r['total_s'] for r in rows)
     maps = sorted({r['map'] for r in agg}, key=lambda m: (FULL['maps'].index(m) if m in FULL['maps'] else 9, m))
     sizes = sorted({r['team_size'] for r in agg})
-    present = [m for m in METHODS if any(r['method'] == m for r in agg)]
+    present = [m for m in METHODS + DERIVED if any(r['method'] == m for r in agg)]
     L = [f'# Benchmarks: mean capture time vs team size ({", ".join(m.upper() for m in maps)})', '']
     complete = all(any(a['map'] == m and a['team_size'] == N and a['method'] == meth
                        and a['episodes_per_seed'] >= FULL['episodes']
@@ -692,6 +772,9 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
     L += prefix_tables(rows, maps, sizes, present)
     L += ['## STAGE against the planners', '', stage_sentence(agg, rows, cfg), '']
     L += paired_table(rows, maps, sizes)
+    if any(r['method'] in DERIVED for r in rows):
+        L += ['## STAGE + lookahead against the planners', '', lookahead_sentence(rows, cfg), '']
+        L += paired_table(rows, maps, sizes, 'stage_lookahead')
     if milp:
         solves = sum(r['milp']['solves'] for r in milp)
         L += ['## Caveats', '',
@@ -703,7 +786,7 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
               'long enough horizon it reproduces the exact optimum on small graphs); ' + milp_vs_planners(agg),
               '- Episode counts differ by method (' + ', '.join(
                   f'{LABEL[m]} {min(r["episodes"] for r in rows if r["method"] == m)}'
-                  + (' per seed' if m in LEARNED else '') for m in present) + '): compare on the '
+                  + (' per seed' if m in LEARNED + DERIVED else '') for m in present) + '): compare on the '
               'same-episode table; its CIs are correspondingly wider.', '']
     tc = _card_train_config(rows)
     L += ['## Methods', '',
@@ -712,6 +795,12 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
           + '; '
           'structure-blind: the same trainer with `ablation=structure_blind` (vulnerable edges always '
           'shown UNKNOWN, no mediators). Policies + model cards: `policies/<map>/<method>_n<N>_s<seed>.{pt,json}`.',
+          *(['- STAGE + lookahead: `stage_planner.planners.lookahead.LookaheadPolicy` over each STAGE seed\'s '
+             'policy: at each team step every robot in turn scores each valid move by continuations of the '
+             'policy from the team\'s knowledge (every joint outcome of the unknown edges weighted by its prior '
+             f'when there are at most {cfg.lookahead_samples}, else that many prior draws; the target\'s '
+             'posterior propagated exactly) and takes the lowest expected capture time; no training.']
+            if any(r['method'] in DERIVED for r in rows) else []),
           '- optimistic / conservative SP: `stage_planner.planners.baselines` (greedy belief/(1+distance) goal '
           'assignment, shortest path with unknown edges passable / blocked).',
           '- MILP: `stage_planner.planners.milp_planner.MilpPlanner`, the MESPP program of Asfora, Banfi & Campbell '
@@ -755,7 +844,9 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
     L += ['', '## Configuration (of the invocation that wrote this report)', '',
           f'- command: `{command}`',
           f'- maps {cfg.maps}, team sizes {cfg.team_sizes}, seeds {cfg.seeds}, episodes: planners '
-          f'{cfg.k("optimistic")}, MILP {cfg.k("milp")}, learned {cfg.k("stage")} per seed; eval seed '
+          f'{cfg.k("optimistic")}, MILP {cfg.k("milp")}, learned {cfg.k("stage")} per seed'
+          + (f', STAGE + lookahead {cfg.k("stage_lookahead")} per seed ({cfg.lookahead_samples} graphs per move)'
+             if 'stage_lookahead' in cfg.methods else '') + f'; eval seed '
           f'{cfg.eval_seed}, eval batch {cfg.eval_batch}, horizon T = {cfg.horizon}',
           f'- training: TrainConfig from `{os.path.relpath(cfg.train_config, REPO)}`'
           + (f', updates overridden to {cfg.train_updates}' if cfg.train_updates else '')
@@ -778,7 +869,15 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
 
 # --------------------------------------------------------------------------- where tasks run
 def run_all(cfg: BenchConfig, todo: List[tuple]):
-    """Yield ``(task, result)`` as the configurations finish: in this process, a process pool, or on Ray."""
+    """Yield ``(task, result)`` as the configurations finish: in this process, a process pool, or on
+    Ray; the lookahead configurations once all others are done (they read the STAGE policies)."""
+    first = [t for t in todo if t[2] not in DERIVED]
+    for part in (first, [t for t in todo if t[2] in DERIVED]):
+        if part:
+            yield from _run_part(cfg, part)
+
+
+def _run_part(cfg: BenchConfig, todo: List[tuple]):
     if cfg.ray:
         yield from run_on_ray(cfg, todo)
     elif cfg.jobs == 1:

@@ -498,3 +498,53 @@ def test_trial_lookahead_extends_a_shorter_record_with_the_same_batches(tmp_path
     longer, direct = json.loads(out.read_text()), json.loads(fresh.read_text())
     assert longer['capture_times']['0'] == first and longer['episodes_done'] == 8 and longer['complete']
     assert longer['capture_times'] == direct['capture_times']
+
+
+def test_lookahead_targets_are_judged_on_the_planners_same_episodes():
+    rb = _load('run_benchmarks')
+    row = lambda meth, ct, seed=None: {'map': 'm', 'team_size': 2, 'method': meth, 'seed': seed, 'capture_times': ct}
+    # on the first 2 episodes the MILP's mean is 4 (its 1000-episode mean would be far higher)
+    rows = [row('stage_lookahead', [3.0, 4.0], 0), row('stage_lookahead', [4.0, 5.0], 1),
+            row('milp', [4.0, 4.0, 30.0, 30.0]), row('optimistic', [5.0, 5.0, 30.0, 30.0])]
+    text = rb.lookahead_sentence(rows, rb.BenchConfig())
+    assert text.startswith('STAGE + lookahead vs the MILP: at or below it in 1 of 1 configurations')
+    assert 'm N=2 20 % below' in text and 'first 2 episodes' in text and 'seeds 0, 1' in text
+    rows[2] = row('milp', [3.0, 3.0, 30.0, 30.0])                                    # now 4.0 > 3.0 +- 0
+    assert 'above its CI in 1; m N=2 4.00 vs 3.00' in rb.lookahead_sentence(rows, rb.BenchConfig())
+    assert rb.lookahead_sentence(rows[2:], rb.BenchConfig()) == ''
+
+
+@pytest.mark.parametrize('args, needle', [
+    (['--lookahead-samples', '0'], '--lookahead-samples must be >= 1'),
+    (['--lookahead-episodes', '0'], '--lookahead-episodes must be >= 1'),
+    (['--milp-episodes', '0'], '--milp-episodes must be >= 1'),
+    (['--methods', 'stage_lookahed'], "unknown method 'stage_lookahed'"),
+])
+def test_lookahead_benchmark_flags_are_checked(args, needle):
+    r = _run('run_benchmarks.py', '--smoke', *args)
+    assert r.returncode == 2 and r.stderr.count('\n') == 1 and needle in r.stderr, r.stderr
+
+
+@pytest.mark.slow
+def test_smoke_lookahead_row_runs_over_the_stage_policy_and_reruns_when_it_changes(tmp_path):
+    out, pol = tmp_path / 'res', tmp_path / 'pol'
+    args = ('--smoke', '--methods', 'optimistic', 'milp', 'stage', 'stage_lookahead', '--lookahead-episodes', '10',
+            '--lookahead-samples', '2', '--out', str(out), '--policies', str(pol))
+    r = _run('run_benchmarks.py', *args)
+    assert r.returncode == 0, r.stderr[-2000:]
+    raw = out / 'benchmarks_raw' / 'simple_case_n2_stage_lookahead_s0.json'
+    la = json.loads(raw.read_text())
+    assert la['episodes'] == 10 and la['lookahead_samples'] == 2 and la['policy'].endswith('stage_n2_s0.pt')
+    md = (out / 'benchmarks.md').read_text()
+    assert '## STAGE + lookahead against the planners' in md and 'STAGE + lookahead - MILP' in md
+    assert 'STAGE + lookahead 10 per seed (2 graphs per move)' in md
+    again = _run('run_benchmarks.py', *args)
+    assert again.returncode == 0 and '0 configuration(s) to run, 4 already done' in again.stderr
+    # a re-trained STAGE policy makes the lookahead over the old one stale: left out, then run again
+    raw.write_text(json.dumps(dict(la, policy_sha256='0' * 64)))
+    rb = _load('run_benchmarks')
+    cfg, _ = rb.parse_args(list(args))
+    assert not any(r['method'] == 'stage_lookahead' for r in rb.load_raw(cfg))
+    third = _run('run_benchmarks.py', *args)
+    assert third.returncode == 0 and '1 configuration(s) to run, 3 already done' in third.stderr
+    assert json.loads(raw.read_text())['capture_times'] == la['capture_times']     # deterministic
