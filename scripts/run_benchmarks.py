@@ -920,6 +920,9 @@ def main(argv=None) -> int:
     t0 = time.time()
     try:   # every existing card is read here, before anything is written
         todo = [] if report_only else [t for t in tasks_for(cfg) if not is_done(cfg, t)]
+        waiting = [t for t in todo if t[2] in DERIVED and 'stage' not in cfg.methods
+                   and not trained_with(policy_path(cfg, t[0], t[1], 'stage', t[3]), learned_config(cfg, t[0], 'stage', t[3]))]
+        todo = [t for t in todo if t not in waiting]
         have = load_raw(cfg)
     except CheckpointError as e:
         print(f'run_benchmarks.py: error: {e} (move that policy and its card away to train it again)',
@@ -931,7 +934,11 @@ def main(argv=None) -> int:
             f.write(json.dumps({'command': command, 'started_utc': time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime()),
                                 'config': dataclasses.asdict(cfg)}) + '\n')
         print(f'run_benchmarks: {len(todo)} configuration(s) to run, '
-              f'{len(tasks_for(cfg)) - len(todo)} already done', file=sys.stderr)
+              f'{len(tasks_for(cfg)) - len(todo) - len(waiting)} already done', file=sys.stderr)
+        if waiting:
+            print(f'run_benchmarks: {len(waiting)} lookahead configuration(s) left for later, their STAGE policy not '
+                  'trained with this recipe yet (add --methods stage): '
+                  + ', '.join(f'{m} N={N} s{sd}' for m, N, _, sd in waiting), file=sys.stderr)
         for t, r in run_all(cfg, todo):
             print(f'  done {t}: {r["mean_capture_time"]:.3f} ({r["total_s"]:.0f} s)', file=sys.stderr, flush=True)
             # a failing configuration raises here, with its traceback: that is a bug, not bad input

@@ -548,3 +548,11 @@ def test_smoke_lookahead_row_runs_over_the_stage_policy_and_reruns_when_it_chang
     third = _run('run_benchmarks.py', *args)
     assert third.returncode == 0 and '1 configuration(s) to run, 3 already done' in third.stderr
     assert json.loads(raw.read_text())['capture_times'] == la['capture_times']     # deterministic
+
+
+def test_lookahead_without_its_stage_policy_is_left_for_later_not_a_crash(tmp_path):
+    r = _run('run_benchmarks.py', '--smoke', '--methods', 'stage_lookahead', '--out', str(tmp_path / 'res'),
+             '--policies', str(tmp_path / 'pol'))
+    assert '0 configuration(s) to run, 0 already done' in r.stderr, r.stderr
+    assert '1 lookahead configuration(s) left for later' in r.stderr and 'simple_case N=2 s0' in r.stderr
+    assert r.returncode == 1 and 'no results' in r.stderr and 'Traceback' not in r.stderr
