@@ -146,6 +146,10 @@ RUN_BENCHMARKS_BAD = [
     (['--train-minutes', '-1'], '--train-minutes'),
     (['--train-config', '/nonexistent.yaml'], '--train-config'),
     (['--episodes', 'many'], 'invalid int'),
+    (['--lookahead-samples', '0'], '--lookahead-samples must be >= 1'),
+    (['--lookahead-episodes', '0'], '--lookahead-episodes must be >= 1'),
+    (['--milp-episodes', '0'], '--milp-episodes must be >= 1'),
+    (['--methods', 'stage_lookahed'], "unknown method 'stage_lookahed'"),
 ]
 BENCH_SPEED_BAD = [
     (['--reps', '10'], '--reps'),
@@ -165,14 +169,15 @@ def _check_run_benchmarks_bad_flag(r, needle, tmp_path):
 
 @pytest.mark.parametrize('args,needle', first_case_fast(RUN_BENCHMARKS_BAD))
 def test_run_benchmarks_bad_flags_one_line(args, needle, tmp_path):
-    _check_run_benchmarks_bad_flag(_run('run_benchmarks.py', '--out', str(tmp_path), *args), needle,
-                                   tmp_path)
+    # --out and --policies in tmp_path: a flag the check let through would write there, not in the repository
+    _check_run_benchmarks_bad_flag(_run('run_benchmarks.py', '--out', str(tmp_path), '--policies', str(tmp_path / 'pol'),
+                                        *args), needle, tmp_path)
 
 
 @pytest.mark.parametrize('args,needle', RUN_BENCHMARKS_BAD)
 def test_run_benchmarks_bad_flags_one_line_in_process(args, needle, tmp_path):
-    _check_run_benchmarks_bad_flag(_run_in_process('run_benchmarks.py', '--out', str(tmp_path), *args), needle,
-                                   tmp_path)
+    _check_run_benchmarks_bad_flag(_run_in_process('run_benchmarks.py', '--out', str(tmp_path), '--policies',
+                                                    str(tmp_path / 'pol'), *args), needle, tmp_path)
 
 
 def _check_bench_speed_bad_flag(r, needle):
@@ -512,17 +517,6 @@ def test_lookahead_targets_are_judged_on_the_planners_same_episodes():
     rows[2] = row('milp', [3.0, 3.0, 30.0, 30.0])                                    # now 4.0 > 3.0 +- 0
     assert 'above its CI in 1; m N=2 4.00 vs 3.00' in rb.lookahead_sentence(rows, rb.BenchConfig())
     assert rb.lookahead_sentence(rows[2:], rb.BenchConfig()) == ''
-
-
-@pytest.mark.parametrize('args, needle', [
-    (['--lookahead-samples', '0'], '--lookahead-samples must be >= 1'),
-    (['--lookahead-episodes', '0'], '--lookahead-episodes must be >= 1'),
-    (['--milp-episodes', '0'], '--milp-episodes must be >= 1'),
-    (['--methods', 'stage_lookahed'], "unknown method 'stage_lookahed'"),
-])
-def test_lookahead_benchmark_flags_are_checked(args, needle):
-    r = _run('run_benchmarks.py', '--smoke', *args)
-    assert r.returncode == 2 and r.stderr.count('\n') == 1 and needle in r.stderr, r.stderr
 
 
 @pytest.mark.slow
