@@ -206,3 +206,20 @@ def test_exact_lookahead_is_rng_free_no_worse_than_its_base_and_the_last_robot_b
         other[ok, last] = slot
         if ok.any():
             assert (cost[ok] <= _team_move_cost(topo, env, base, other)[ok] + 1e-9).all()
+
+
+def test_lookahead_policy_in_the_evaluator_plans_only_the_running_episodes(simple, monkeypatch):
+    from stage_planner.core.evaluate import evaluate
+    from stage_planner.planners.lookahead import LookaheadPolicy
+    base = resolve('baseline:optimistic', simple)
+    told, blind = LookaheadPolicy(simple, base, samples=2), LookaheadPolicy(simple, base, samples=2)
+    blind.takes_live = False                       # as a policy that is not told which episodes run
+    planned = []
+    real = RolloutLookahead.actions
+    monkeypatch.setattr(RolloutLookahead, 'actions',
+                        lambda self, k, obs, live, rng: planned.append(int(np.sum(live))) or real(self, k, obs, live, rng))
+    a = evaluate(simple, told, 40, seed=3, batch=20)
+    n_told, planned[:] = sum(planned), []
+    b = evaluate(simple, blind, 40, seed=3, batch=20)
+    np.testing.assert_array_equal(a.capture_times, b.capture_times)     # the finished episodes' moves are ignored
+    assert n_told < sum(planned)

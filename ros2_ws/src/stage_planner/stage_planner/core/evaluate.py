@@ -19,7 +19,7 @@ import numpy as np
 from topo_map.map_model import TopoMap
 
 from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
-from stage_planner.core.policy import Policy
+from stage_planner.core.policy import Policy, act_live
 from stage_planner.core.stats import EvalResult, mean_ci95
 
 DEFAULT_BATCH = 1000
@@ -49,7 +49,7 @@ def evaluate(topo: TopoMap, policy: Policy, episodes: int = 1000, seed: int = 0,
     for j in range(n_batches):
         obs = env.reset(Scenario(seed=episode_seed(seed, j)))
         while not env.done.all():
-            obs, _, _, _ = env.step(policy.act(obs, rng, greedy=greedy))
+            obs, _, _, _ = env.step(act_live(policy, obs, rng, greedy, ~env.done))
         times.append(env.capture_time.copy())
         caps.append(env.captured.copy())
     ct = np.concatenate(times)[:episodes]

@@ -24,6 +24,15 @@ class Policy(Protocol):
         ...
 
 
+def act_live(policy: Policy, obs: Obs, rng: np.random.Generator, greedy: bool, live: np.ndarray) -> np.ndarray:
+    """``policy.act`` inside an env loop, where ``live [B]`` says which episodes still run (the moves
+    of the others are ignored). A policy that declares ``takes_live = True`` is also given ``live``,
+    so it can skip the finished episodes' work; the rest are called as usual."""
+    if getattr(policy, 'takes_live', False):
+        return policy.act(obs, rng, greedy=greedy, live=live)
+    return policy.act(obs, rng, greedy=greedy)
+
+
 def masked_argmax(logits: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """``[..., A] -> [...]`` argmax over valid slots (ties -> lowest slot). Needs one valid slot per row."""
     x = np.where(mask, np.asarray(logits, dtype=np.float64), -np.inf)

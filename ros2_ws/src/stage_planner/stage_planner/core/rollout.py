@@ -31,7 +31,7 @@ from topo_map.map_model import TopoMap, edge_key
 
 from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
 from stage_planner.core.observation import Obs
-from stage_planner.core.policy import Policy
+from stage_planner.core.policy import Policy, act_live
 
 Edge = Tuple[int, int]
 
@@ -51,7 +51,7 @@ def record(env: SearchEnv, obs: Obs, policy: Policy, rng: np.random.Generator, g
     """Step ``env`` (just reset; ``obs`` its observation) with ``policy`` until every episode is done."""
     pos, tgt = [env.knowledge.positions.copy()], [env.target.copy()]
     while not env.done.all():
-        obs, _, _, _ = env.step(policy.act(obs, rng, greedy=greedy))
+        obs, _, _, _ = env.step(act_live(policy, obs, rng, greedy, ~env.done))
         pos.append(env.knowledge.positions.copy())
         tgt.append(env.target.copy())
     ids = np.asarray(env.topo.node_ids)

@@ -157,16 +157,23 @@ class LookaheadPolicy:
     observation (:meth:`Knowledge.from_observation`), so the evaluator, the benchmark and the
     planner node run it like any other policy. The graph draws are seeded from ``seed`` and the
     observation's own content, so every robot of a team that shares one knowledge computes the
-    same team moves, and a replay is exact."""
+    same team moves, and a replay is exact. ``takes_live``: inside an env loop it is told which
+    episodes still run (:func:`~stage_planner.core.policy.act_live`) and scores only those."""
+
+    takes_live = True
 
     def __init__(self, topo: TopoMap, base: Policy, samples: int = 8, seed: int = 0):
         self.la = RolloutLookahead(topo, base, samples)
         self.static = MapStatic.from_topo(topo)
         self.seed, self.name = int(seed), self.la.name
 
-    def act(self, obs: Obs, rng: np.random.Generator = None, greedy: bool = True) -> np.ndarray:
+    def act(self, obs: Obs, rng: np.random.Generator = None, greedy: bool = True,
+            live: np.ndarray = None) -> np.ndarray:
+        """``[B, N]`` team moves; ``live [B]`` (default: every episode with time and target mass
+        left) the episodes to plan for, the others get the base policy's moves."""
         k = Knowledge.from_observation(self.static, obs)
-        live = (obs.t < self.static.T) & (obs.belief.sum(axis=1) > 0)
+        running = (obs.t < self.static.T) & (obs.belief.sum(axis=1) > 0)
+        live = running if live is None else running & np.asarray(live, bool)
         digest = np.frombuffer(hashlib.sha256(b''.join(np.ascontiguousarray(a).tobytes() for a in
                                                        (obs.t, obs.positions, obs.status))).digest()[:8], np.uint64)
         return self.la.actions(k, obs, live, np.random.default_rng([self.seed, int(digest[0])]))
