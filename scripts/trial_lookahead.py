@@ -57,17 +57,25 @@ HELP = {
     'samples': 'graph draws per candidate move', 'seed': 'rng of the graph draws', 'out': 'JSON record (optional)'}
 
 
-def parse(argv) -> TrialConfig:
-    p = argparse.ArgumentParser(prog='trial_lookahead.py', description=__doc__.split('\n\n')[0])
+def parse_config(cls, prog: str, doc: str, helps: dict, positive, argv):
+    """``cls`` (a config dataclass) from ``argv``: a flag per field with its help, each field of
+    ``positive`` checked >= 1; a bad value raises :class:`UsageError` (one line)."""
+    p = argparse.ArgumentParser(prog=prog, description=doc.split('\n\n')[0])
     p.error = lambda msg: (_ for _ in ()).throw(UsageError(msg))
-    for k, v in asdict(TrialConfig()).items():
-        p.add_argument('--' + k.replace('_', '-'), type=type(v), default=v, help=HELP[k])
-    cfg = TrialConfig(**vars(p.parse_args(argv)))
-    if not cfg.policy:
-        raise UsageError('--policy is required (a checkpoint or baseline:NAME)')
-    for k in ('num_robots', 'episodes', 'samples', 'eval_batch', 'horizon'):
+    for k, v in asdict(cls()).items():
+        p.add_argument('--' + k.replace('_', '-'), type=type(v), default=v, help=helps[k])
+    cfg = cls(**vars(p.parse_args(argv)))
+    for k in positive:
         if getattr(cfg, k) < 1:
             raise UsageError(f'--{k.replace("_", "-")} must be >= 1, got {getattr(cfg, k)}')
+    return cfg
+
+
+def parse(argv) -> TrialConfig:
+    cfg = parse_config(TrialConfig, 'trial_lookahead.py', __doc__, HELP,
+                       ('num_robots', 'episodes', 'samples', 'eval_batch', 'horizon'), argv)
+    if not cfg.policy:
+        raise UsageError('--policy is required (a checkpoint or baseline:NAME)')
     return cfg
 
 

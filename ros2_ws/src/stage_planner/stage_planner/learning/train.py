@@ -38,6 +38,7 @@ from torch import nn
 from stage_planner.core.env import EnvConfig, SearchEnv
 from stage_planner.core.evaluate import evaluate
 from stage_planner.core.machine import git_commit, limit_threads
+from stage_planner.core.policy import act_live
 from stage_planner.learning.actor import masked_entropy
 from stage_planner.learning.critic import counterfactual_baseline
 from stage_planner.learning.learned_policy import (LearnedPolicy, actor_args, blind_observation, distinct_states,
@@ -127,7 +128,7 @@ class Trainer:
         obs, rows = env.reset(), []
         while not env.done.all():
             live = torch.from_numpy(np.flatnonzero(~env.done))
-            a = teacher.act(obs)
+            a = act_live(teacher, obs, None, True, ~env.done)
             ot = obs_tensors(self._view(obs), cfg.team_distance)
             ot['teacher'] = torch.from_numpy(a)
             rows.append({k: v[live] for k, v in ot.items()})

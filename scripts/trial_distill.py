@@ -1,0 +1,151 @@
+#!/usr/bin/env python3
+"""Learner trial: distil the rollout lookahead over a trained actor back into that actor (DAgger).
+
+Each round, the current actor plays ``--demo-episodes`` greedy training episodes (their own seeds,
+never the benchmark's list); the lookahead over the ORIGINAL checkpoint (the fixed teacher,
+``stage_planner.planners.lookahead``, ``--samples`` graphs per candidate move) labels every state
+they visit; the rows join the set, and ``--steps`` cross-entropy steps move the actor toward the
+labels. After each round the actor is scored on a validation list (``--val-seed``, not the
+benchmark's), and the best is kept (the original counts as round 0). The kept actor and the
+original are then evaluated on the benchmark's list (eval seed 7, batch 50) and compared, with the
+benchmark's other methods on the same episodes.
+
+This measures whether one policy-improvement step survives distillation: if the distilled actor
+keeps most of the lookahead's gain at the actor's speed, the recipe can end with it.
+
+    python scripts/trial_distill.py --map museum --num-robots 2 --policy policies/museum/stage_n2_s0.pt \\
+        --out results/learner_trials/distill_museum_n2_s0.json
+"""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from stage_planner.core.machine import git_commit, invocation, limit_threads, machine_info
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))   # trial_lookahead, beside this script
+from trial_lookahead import UsageError, parse_config, same_episodes  # noqa: E402
+
+
+@dataclass
+class DistillConfig:
+    map: str = 'office'          # shipped map name or map file
+    num_robots: int = 2          # team size N
+    horizon: int = 30            # T, as in the benchmark
+    policy: str = ''             # the trained actor (.pt with its model card): student and teacher's base
+    samples: int = 16            # lookahead graphs per candidate move (16: every outcome of 4 edges)
+    rounds: int = 3              # DAgger rounds
+    demo_episodes: int = 64      # greedy episodes of the current actor labelled per round
+    steps: int = 200             # cross-entropy steps after each round, on all rows so far
+    rows: int = 512              # rows per cross-entropy step
+    lr: float = 3e-4             # actor learning rate (head and encoder) of the distillation
+    val_episodes: int = 1000     # validation list (selects the round to keep)
+    val_seed: int = 11           # its evaluation seed (not the benchmark's 7)
+    episodes: int = 1000         # benchmark-list episodes of the final comparison
+    eval_seed: int = 7           # the benchmark's evaluation seed
+    eval_batch: int = 50         # the benchmark's evaluation batch
+    seed: int = 0                # seeds the demonstration episodes and the row sampling
+    out: str = ''                # JSON record (+ the kept actor: <out>_actor.pt with its card); default: print only
+
+
+HELP = {
+    'map': 'shipped map name or map file', 'num_robots': 'team size N', 'horizon': 'T, as in the benchmark',
+    'policy': 'trained actor (.pt): the student and the base of the teacher', 'samples': 'lookahead graphs per move',
+    'rounds': 'DAgger rounds', 'demo_episodes': 'episodes labelled per round', 'steps': 'cross-entropy steps per round',
+    'rows': 'rows per step', 'lr': 'actor learning rate', 'val_episodes': 'validation episodes',
+    'val_seed': 'validation evaluation seed', 'episodes': 'benchmark-list episodes of the final comparison',
+    'eval_seed': "the benchmark's evaluation seed", 'eval_batch': "the benchmark's evaluation batch",
+    'seed': 'demonstration and sampling seed', 'out': 'JSON record (optional)'}
+
+
+def parse(argv) -> DistillConfig:
+    cfg = parse_config(DistillConfig, 'trial_distill.py', __doc__, HELP,
+                       ('num_robots', 'samples', 'rounds', 'demo_episodes', 'steps', 'rows', 'val_episodes',
+                        'episodes', 'eval_batch', 'horizon'), argv)
+    if not cfg.policy.endswith('.pt'):
+        raise UsageError('--policy must be a trained checkpoint (.pt)')
+    if not cfg.lr > 0:
+        raise UsageError(f'--lr must be > 0, got {cfg.lr}')
+    return cfg
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        cfg = parse(argv)
+    except UsageError as e:
+        print(f'trial_distill.py: error: {e}', file=sys.stderr)
+        return 2
+    limit_threads(1)
+    import torch
+    from topo_map.loader import MapError, ScenarioOverrides, load_map
+    from stage_planner.core.evaluate import evaluate
+    from stage_planner.core.stats import mean_ci95
+    from stage_planner.learning.checkpoint import CheckpointError, load_checkpoint, load_policy, save_policy
+    from stage_planner.learning.train import Trainer
+    from stage_planner.learning.train_config import TrainConfig
+    from stage_planner.planners.lookahead import LookaheadPolicy
+    try:
+        topo = load_map(cfg.map, ScenarioOverrides(num_robots=cfg.num_robots, horizon=cfg.horizon))
+        actor, card = load_checkpoint(cfg.policy, topo)
+        base = load_policy(cfg.policy, topo)
+    except (MapError, CheckpointError) as e:
+        print(f'trial_distill.py: error: {e}', file=sys.stderr)
+        return 2
+    print('trial_distill config: ' + json.dumps(asdict(cfg)), file=sys.stderr, flush=True)
+    t0, commit = time.time(), git_commit()
+    # the checkpoint's own training config (imitation off: the teacher here is the lookahead)
+    tc = TrainConfig.from_dict({'seed': cfg.seed, 'imitation': None, 'imitation_demo_episodes': cfg.demo_episodes,
+                                'imitation_rows': cfg.rows, 'lr_actor': cfg.lr, 'lr_encoder': cfg.lr,
+                                'map': cfg.map, 'num_robots': cfg.num_robots, 'horizon': cfg.horizon},
+                               TrainConfig.from_dict({k: v for k, v in (card.get('train_config') or {}).items()
+                                                      if k in {f.name for f in fields(TrainConfig)}}))
+    tr = Trainer(tc, topo)
+    tr.actor.load_state_dict(actor.state_dict())
+    teacher = LookaheadPolicy(topo, base, cfg.samples, seed=cfg.seed)
+    val = lambda pol: evaluate(topo, pol, cfg.val_episodes, cfg.val_seed, cfg.eval_batch).mean_capture_time
+    curve = [{'round': 0, 'rows': 0, 'val': val(tr.policy()), 'wall_s': time.time() - t0}]
+    best = (curve[0]['val'], 0, copy.deepcopy(tr.actor.state_dict()))
+    print(f'round 0: validation {curve[0]["val"]:.3f}', file=sys.stderr, flush=True)
+    for r in range(1, cfg.rounds + 1):
+        new = tr.demonstrations(teacher, driver=tr.policy(), round_=r)
+        tr.demo = new if tr.demo is None else {k: torch.cat([tr.demo[k], new[k]]) for k in tr.demo}
+        for _ in range(cfg.steps):
+            tr._actor_step(tr._imitation_ce(*tr._demo_batch()))
+        v = val(tr.policy())
+        curve.append({'round': r, 'rows': int(len(tr.demo['teacher'])), 'val': v, 'wall_s': time.time() - t0})
+        print(f'round {r}: {curve[-1]["rows"]} rows, validation {v:.3f} ({time.time() - t0:.0f} s)',
+              file=sys.stderr, flush=True)
+        if v < best[0]:
+            best = (v, r, copy.deepcopy(tr.actor.state_dict()))
+    tr.actor.load_state_dict(best[2])
+    final = {who: evaluate(topo, pol, cfg.episodes, cfg.eval_seed, cfg.eval_batch).capture_times.astype(float)
+             for who, pol in (('base', base), ('distilled', tr.policy()))}
+    d_mean, d_half = mean_ci95(final['distilled'] - final['base'])
+    rec = {'config': asdict(cfg), 'machine': machine_info(), 'git_commit': commit, 'wall_s': time.time() - t0,
+           'kept_round': best[1], 'curve': curve,
+           **{who: dict(zip(('mean', 'ci95'), mean_ci95(ct))) for who, ct in final.items()},
+           'paired_difference': {'mean': d_mean, 'ci95': d_half},
+           'benchmark_methods_same_episodes': same_episodes(cfg, cfg.episodes),
+           'command': invocation('trial_distill.py', argv)}
+    if cfg.out:
+        os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)
+        save_policy(os.path.splitext(cfg.out)[0] + '_actor.pt', tr.actor, topo, tc, wall_time_s=rec['wall_s'],
+                    extra={'trained_by': 'scripts/trial_distill.py', 'distilled_from': cfg.policy,
+                           'kept_round': best[1], 'git_commit': commit})
+        with open(cfg.out + '.tmp', 'w') as f:
+            json.dump(rec, f, indent=1)
+        os.replace(cfg.out + '.tmp', cfg.out)
+    print(json.dumps({k: v for k, v in rec.items() if k != 'curve'}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
