@@ -41,6 +41,7 @@ class DistillConfig:
     horizon: int = 30            # T, as in the benchmark
     policy: str = ''             # the trained actor (.pt with its model card): student and teacher's base
     samples: int = 16            # lookahead graphs per candidate move (16: every outcome of 4 edges)
+    min_gain: float = 0.0        # the teacher leaves the base's move only for a gain above this (moves)
     rounds: int = 3              # DAgger rounds
     demo_episodes: int = 64      # greedy episodes of the current actor labelled per round
     steps: int = 200             # cross-entropy steps after each round, on all rows so far
@@ -58,6 +59,7 @@ class DistillConfig:
 HELP = {
     'map': 'shipped map name or map file', 'num_robots': 'team size N', 'horizon': 'T, as in the benchmark',
     'policy': 'trained actor (.pt): the student and the base of the teacher', 'samples': 'lookahead graphs per move',
+    'min_gain': "the teacher keeps the base's move unless another gains more than this (moves)",
     'rounds': 'DAgger rounds', 'demo_episodes': 'episodes labelled per round', 'steps': 'cross-entropy steps per round',
     'rows': 'rows per step', 'lr': 'actor learning rate', 'val_episodes': 'validation episodes',
     'val_seed': 'validation evaluation seed', 'episodes': 'benchmark-list episodes of the final comparison',
@@ -73,6 +75,8 @@ def parse(argv) -> DistillConfig:
         raise UsageError('--policy must be a trained checkpoint (.pt)')
     if not cfg.lr > 0:
         raise UsageError(f'--lr must be > 0, got {cfg.lr}')
+    if not cfg.min_gain >= 0:
+        raise UsageError(f'--min-gain must be >= 0, got {cfg.min_gain}')
     return cfg
 
 
@@ -109,7 +113,7 @@ def main(argv=None) -> int:
                                                       if k in {f.name for f in fields(TrainConfig)}}))
     tr = Trainer(tc, topo)
     tr.actor.load_state_dict(actor.state_dict())
-    teacher = LookaheadPolicy(topo, base, cfg.samples, seed=cfg.seed)
+    teacher = LookaheadPolicy(topo, base, cfg.samples, seed=cfg.seed, min_gain=cfg.min_gain)
     val = lambda pol: evaluate(topo, pol, cfg.val_episodes, cfg.val_seed, cfg.eval_batch).mean_capture_time
     curve = [{'round': 0, 'rows': 0, 'val': val(tr.policy()), 'wall_s': time.time() - t0}]
     best = (curve[0]['val'], 0, copy.deepcopy(tr.actor.state_dict()))

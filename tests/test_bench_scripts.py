@@ -556,6 +556,7 @@ TRIAL_DISTILL_BAD = [
     ([], '--policy must be a trained checkpoint'),
     (['--policy', 'policies/simple_case/p05.pt', '--rounds', '0'], '--rounds must be >= 1'),
     (['--policy', 'policies/simple_case/p05.pt', '--lr', '0'], '--lr must be > 0'),
+    (['--policy', 'policies/simple_case/p05.pt', '--min-gain', '-1'], '--min-gain must be >= 0'),
     (['--policy', 'policies/simple_case/p05.pt', '--map', 'no_such_map'], 'no_such_map'),
     (['--policy', 'policies/simple_case/p05.pt', '--map', 'office'], 'trained for map'),
 ]

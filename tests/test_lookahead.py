@@ -223,3 +223,16 @@ def test_lookahead_policy_in_the_evaluator_plans_only_the_running_episodes(simpl
     b = evaluate(simple, blind, 40, seed=3, batch=20)
     np.testing.assert_array_equal(a.capture_times, b.capture_times)     # the finished episodes' moves are ignored
     assert n_told < sum(planned)
+
+
+def test_lookahead_leaves_the_base_move_only_for_more_than_min_gain():
+    topo, env, obs, base = _office_mid_episode()
+    want = base.act(obs, np.random.default_rng(0))
+    la = RolloutLookahead(topo, base, samples=16, min_gain=1e9)      # no move gains a billion moves
+    np.testing.assert_array_equal(la.actions(env.knowledge, obs, ~env.done, np.random.default_rng(1)), want)
+    a = RolloutLookahead(topo, base, samples=16).actions(env.knowledge, obs, ~env.done, np.random.default_rng(1))
+    cost, base_cost = (_team_move_cost(topo, env, base, x) for x in (a, want))
+    moved = (a != want).any(axis=1)
+    assert (cost[moved] < base_cost[moved]).all() and (cost[~moved] == base_cost[~moved]).all()
+    with pytest.raises(ValueError, match='min_gain must be >= 0'):
+        RolloutLookahead(topo, base, samples=4, min_gain=-0.1)

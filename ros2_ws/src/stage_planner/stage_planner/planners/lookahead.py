@@ -81,12 +81,16 @@ def graph_outcomes(knowledge: Knowledge, episodes: np.ndarray, samples: int,
 
 class RolloutLookahead:
     """Lookahead planner over ``base`` (a trained actor or a shipped planner); at most ``samples``
-    graphs per episode and step (:func:`graph_outcomes`)."""
+    graphs per episode and step (:func:`graph_outcomes`). A robot leaves the base's move only for
+    an expected gain of more than ``min_gain`` moves (0: any strict gain; a tie keeps the base's
+    move, so the planner does not wander between equally good moves)."""
 
-    def __init__(self, topo: TopoMap, base: Policy, samples: int = 8):
+    def __init__(self, topo: TopoMap, base: Policy, samples: int = 8, min_gain: float = 0.0):
         if not isinstance(samples, int) or samples < 1:
             raise ValueError(f'lookahead samples must be an integer >= 1, got {samples!r}')
-        self.topo, self.base, self.samples = topo, base, samples
+        if not min_gain >= 0:
+            raise ValueError(f'lookahead min_gain must be >= 0 (moves), got {min_gain!r}')
+        self.topo, self.base, self.samples, self.min_gain = topo, base, samples, float(min_gain)
         self.name = f'lookahead[{getattr(base, "name", "base")}, {samples}]'
 
     def actions(self, knowledge: Knowledge, obs: Obs, live: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -123,32 +127,18 @@ class RolloutLookahead:
             if best_cost is not None:
                 rows, cand = np.concatenate([rows, live]), np.concatenate([cand, chosen[live, i]])
                 cost = np.concatenate([cost, best_cost])
-            # lowest cost per episode (ties: the lowest slot)
+            base_cost = np.zeros(knowledge.B)       # of the base's move (valid, so scored, in every episode)
+            is_base = cand == chosen[rows, i]
+            base_cost[rows[is_base]] = cost[is_base]
+            # lowest cost per episode (ties: the lowest slot); kept only if it gains more than min_gain
             order = np.lexsort((cand, cost, rows))
             first_of = np.ones(len(order), bool)
             first_of[1:] = rows[order][1:] != rows[order][:-1]
             best = order[first_of]
-            chosen[rows[best], i] = cand[best]
-            best_cost = cost[best]
-        return chosen
-        E, N, M = knowledge.static.E, knowledge.static.N, self.samples
-        u = rng.random((knowledge.B, M, E))                     # graph draws, shared by all candidates
-        for i in range(N):
-            rows, cand = np.nonzero(obs.action_mask[live, i])    # every valid move of robot i
-            rows = live[rows]
-            rep = np.repeat(rows, M)
-            first = chosen[rep].copy()
-            first[:, i] = np.repeat(cand, M)
-            sim = SearchEnv(self.topo, EnvConfig(batch_size=len(rep), horizon=knowledge.static.T,
-                                                 expected_capture=True))
-            start = sim.continue_from(knowledge, rep, u[rows].reshape(-1, E))
-            cost = expected_remaining_time(sim, start, first, self.base, rng).reshape(-1, M).mean(axis=1)
-            # lowest cost per episode (ties: the lowest slot), episodes in ``rows`` are contiguous
-            order = np.lexsort((cand, cost, rows))
-            first_of = np.ones(len(order), bool)
-            first_of[1:] = rows[order][1:] != rows[order][:-1]
-            best = order[first_of]
-            chosen[rows[best], i] = cand[best]
+            b = rows[best]
+            take = base_cost[b] - cost[best] > self.min_gain
+            chosen[b[take], i] = cand[best][take]
+            best_cost = np.where(take, cost[best], base_cost[b])
         return chosen
 
 
@@ -162,8 +152,8 @@ class LookaheadPolicy:
 
     takes_live = True
 
-    def __init__(self, topo: TopoMap, base: Policy, samples: int = 8, seed: int = 0):
-        self.la = RolloutLookahead(topo, base, samples)
+    def __init__(self, topo: TopoMap, base: Policy, samples: int = 8, seed: int = 0, min_gain: float = 0.0):
+        self.la = RolloutLookahead(topo, base, samples, min_gain)
         self.static = MapStatic.from_topo(topo)
         self.seed, self.name = int(seed), self.la.name
 
