@@ -7,9 +7,8 @@ takes the move with the lowest expected capture time. The graphs are every joint
 unknown edges, weighted by its prior, when there are at most ``samples`` of them (the expectation
 is then exact), else ``samples`` prior draws (:func:`graph_outcomes`). All candidates of an episode
 share the same graphs (common random numbers), so their difference is not drowned by the draws'
-noise. Only the team's knowledge is
-read, never an episode's true statuses or target: this is a planner, usable wherever the knowledge
-is at hand.
+noise. Only the team's knowledge is read, never an episode's true statuses or target: this is a
+planner, usable wherever the knowledge is at hand.
 
 Cost per team step: at most ``sum_i (valid moves of robot i) x samples`` continuations of at most T
 steps of the base policy, batched in one env per robot; the base's own move of robots after the
