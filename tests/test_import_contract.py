@@ -181,3 +181,11 @@ def test_contract_catches_a_forbidden_import(tmp_path, where, line, words):
 def test_sim_bridge_loads_without_torch():
     code = 'import sys, sim_bridge.sim_core, sim_bridge.sim_node; sys.exit(int("torch" in sys.modules))'
     assert subprocess.run([sys.executable, '-c', code]).returncode == 0
+
+
+def test_planner_node_with_a_rule_based_planner_loads_without_torch():
+    # torch takes seconds to import: a planner node (or a restarted one) running a shipped planner
+    # does not wait for it; a checkpoint brings it in when it is loaded
+    code = ('import sys, stage_planner.ros.planner_node, stage_planner.registry as r; from topo_map.loader import load_map; '
+            'r.resolve("baseline:optimistic", load_map("office")); sys.exit(int("torch" in sys.modules))')
+    assert subprocess.run([sys.executable, '-c', code]).returncode == 0

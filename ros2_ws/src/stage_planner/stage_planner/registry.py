@@ -17,7 +17,6 @@ from topo_map.map_model import TopoMap
 
 from stage_planner.core.policy import BASELINE_PREFIX, Policy
 from stage_planner.core.resources import PolicyNotFound, checkpoint_path, shipped_policies_line
-from stage_planner.learning.checkpoint import CheckpointError, load_policy
 from stage_planner.planners.baselines import BASELINES
 from stage_planner.planners.exact import ExactError, ExactPolicy
 from stage_planner.planners.milp_planner import MilpConfig, MilpPlanner
@@ -52,6 +51,7 @@ def resolve(spec: str, topo: TopoMap, milp: Optional[MilpConfig] = None) -> Poli
         except ValueError as e:
             raise PolicySpecError(f'milp: {e}') from None
     path = policy_file(spec)
+    from stage_planner.learning.checkpoint import CheckpointError, load_policy   # torch: only for a checkpoint
     try:
         return load_policy(path, topo)
     except CheckpointError as e:
