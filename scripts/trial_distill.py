@@ -88,7 +88,6 @@ def main(argv=None) -> int:
         print(f'trial_distill.py: error: {e}', file=sys.stderr)
         return 2
     limit_threads(1)
-    import torch
     from topo_map.loader import MapError, ScenarioOverrides, load_map
     from stage_planner.core.evaluate import evaluate
     from stage_planner.core.stats import mean_ci95
@@ -119,10 +118,8 @@ def main(argv=None) -> int:
     best = (curve[0]['val'], 0, copy.deepcopy(tr.actor.state_dict()))
     print(f'round 0: validation {curve[0]["val"]:.3f}', file=sys.stderr, flush=True)
     for r in range(1, cfg.rounds + 1):
-        new = tr.demonstrations(teacher, driver=tr.policy(), round_=r)
-        tr.demo = new if tr.demo is None else {k: torch.cat([tr.demo[k], new[k]]) for k in tr.demo}
-        for _ in range(cfg.steps):
-            tr._actor_step(tr._imitation_ce(*tr._demo_batch()))
+        tr.add_demonstrations(teacher, driver=tr.policy(), round_=r)
+        tr.cloning_steps(cfg.steps)
         v = val(tr.policy())
         curve.append({'round': r, 'rows': int(len(tr.demo['teacher'])), 'val': v, 'wall_s': time.time() - t0})
         print(f'round {r}: {curve[-1]["rows"]} rows, validation {v:.3f} ({time.time() - t0:.0f} s)',

@@ -364,14 +364,25 @@ class Trainer:
         ce = None
         for r in range(1 + self.cfg.dagger_rounds if self.cfg.imitation_pretrain_steps else 0):
             if r:
-                new = self.demonstrations(self.milp, driver=self.policy(), round_=r)
-                self.demo = {k: torch.cat([self.demo[k], new[k]]) for k in self.demo}
-            for _ in range(self.cfg.imitation_pretrain_steps):
-                loss = self._imitation_ce(*self._demo_batch())
-                self._actor_step(loss)
-                ce = float(loss.detach())
+                self.add_demonstrations(self.milp, driver=self.policy(), round_=r)
+            ce = self.cloning_steps(self.cfg.imitation_pretrain_steps)
         if self.cfg.anchor_kl > 0:
             self.anchor = copy.deepcopy(self.actor).requires_grad_(False)
+        return ce
+
+    def add_demonstrations(self, teacher, driver=None, round_: int = 0) -> None:
+        """Add the rows of :meth:`demonstrations` to the demonstration set (DAgger)."""
+        new = self.demonstrations(teacher, driver=driver, round_=round_)
+        self.demo = new if self.demo is None else {k: torch.cat([self.demo[k], new[k]]) for k in self.demo}
+
+    def cloning_steps(self, steps: int) -> Optional[float]:
+        """``steps`` cross-entropy-only actor steps on random rows of the demonstration set;
+        returns the last step's cross-entropy (None for 0 steps)."""
+        ce = None
+        for _ in range(steps):
+            loss = self._imitation_ce(*self._demo_batch())
+            self._actor_step(loss)
+            ce = float(loss.detach())
         return ce
 
     def _demo_batch(self, f=None):
