@@ -301,7 +301,12 @@ def train_learned(cfg: BenchConfig, topo, map_name: str, method: str, seed: int,
 
 
 def run_task(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optional[int]) -> dict:
-    """One configuration: (train,) evaluate, write its raw JSON. Runs in a worker process."""
+    """One configuration: (train,) evaluate, write its raw JSON. Runs in a worker process. A
+    configuration that another run of the benchmark finished meanwhile (two runs sharing one output
+    directory, e.g. one per map) is read, not run again."""
+    if is_done(cfg, (map_name, N, method, seed)):
+        with open(raw_path(cfg, map_name, N, method, seed)) as f:
+            return dict(json.load(f), total_s=0.0)
     from stage_planner.core.machine import limit_threads
     limit_threads(1)
     t0 = time.time()

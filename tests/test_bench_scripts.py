@@ -583,3 +583,13 @@ def test_trial_distill_keeps_the_best_validated_round_and_saves_it_with_a_card(t
     assert (tmp_path / 'rec_actor.pt').exists() and card['kept_round'] == rec['kept_round']
     assert rec['command'].startswith('python scripts/trial_distill.py')
     assert rec['paired_difference']['mean'] == pytest.approx(rec['distilled']['mean'] - rec['base']['mean'])
+
+
+def test_a_configuration_another_run_finished_meanwhile_is_read_not_run(tmp_path, monkeypatch):
+    rb = _load('run_benchmarks')
+    cfg, _ = rb.parse_args(['--smoke', '--methods', 'optimistic', '--out', str(tmp_path), '--policies', str(tmp_path)])
+    first = rb.run_task(cfg, 'simple_case', 2, 'optimistic', None)
+    import stage_planner.core.evaluate as ev
+    monkeypatch.setattr(ev, 'evaluate', lambda *a, **k: pytest.fail('evaluated again'))
+    again = rb.run_task(cfg, 'simple_case', 2, 'optimistic', None)
+    assert again['capture_times'] == list(first['capture_times']) and again['total_s'] == 0.0
