@@ -53,8 +53,9 @@ PLANNERS = ('optimistic', 'conservative')
 LEARNED = ('stage', 'structure_blind')
 METHODS = LEARNED + PLANNERS + ('milp',)
 DERIVED = ('stage_lookahead',)     # over a trained STAGE policy; outside the full grid, run on request
-LABEL = {'stage_lookahead': 'STAGE + lookahead', 'stage': 'STAGE', 'structure_blind': 'structure-blind (CE-PG-like)', 'optimistic': 'optimistic SP',
-         'conservative': 'conservative SP', 'milp': 'MILP (MESPP, receding horizon)'}
+LABEL = {'stage': 'STAGE', 'structure_blind': 'structure-blind (CE-PG-like)', 'optimistic': 'optimistic SP',
+         'conservative': 'conservative SP', 'milp': 'MILP (MESPP, receding horizon)',
+         'stage_lookahead': 'STAGE + lookahead'}
 FULL = {'maps': ['office', 'museum'], 'team_sizes': [2, 3, 4, 5], 'seeds': 3, 'episodes': 1000}
 
 
