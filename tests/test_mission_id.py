@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from stage_msgs_py.codec import RobotState, to_json
+from stage_msgs_py.codec import MissionStatus, RobotState, to_json
 from stage_planner.bringup import mission
 from stage_planner.planners.baselines import BASELINES
 from stage_planner.runtime.parameters import ConfigError, PlannerConfig, from_mapping
@@ -26,6 +26,22 @@ def _core():
 
 def _state(mission_id, step=0):
     return to_json(RobotState('robot2', 2, 2, step, 'arrived', True, 0.5, mission=mission_id))
+
+
+def test_a_planner_whose_own_mission_runs_ignores_another_even_before_its_start():
+    # its mission's sim clock already runs while the planner waits for its teammates (INIT): a second
+    # mission started meanwhile must be the one to refuse, not this one
+    c = _core()
+    status = MissionStatus(state='running', step=0, capture_time=None, robots=('robot1', 'robot2'), stamp=0.0,
+                           mission='lab-aaaa0000', map_hash=c.topo.graph_tag())
+    c.on_text('mission_status', to_json(status), 0.05)
+    assert c.phase == Phase.INIT
+    out = c.on_text('robot_state', _state('other-12345678'), 0.1)
+    assert not any(isinstance(x, Fatal) for x in out) and c.phase == Phase.INIT
+    assert any("ignored a robot_state of mission 'other-12345678'" in getattr(x, 'text', '') for x in out)
+    other = dict(status.__dict__, mission='other-12345678')     # another mission's status is not ours
+    (fatal,) = _core().on_text('mission_status', to_json(MissionStatus(**other)), 0.1)
+    assert isinstance(fatal, Fatal)
 
 
 def test_planner_stamps_its_messages_with_the_mission():

@@ -175,6 +175,7 @@ class PlannerCore:
         self.team: Dict[str, Teammate] = {r: Teammate(r) for r in self.names if r != self.me}
 
         self.phase = Phase.INIT
+        self.mission_running = False      # our own mission's status said 'running': it is live, even in INIT
         self.init_deadline = now + cfg.startup_wait_s
         self.resume = resume
         self.step = 0
@@ -384,10 +385,11 @@ class PlannerCore:
 
     def _other_mission(self, msg, now: float) -> Optional[List[Command]]:
         """None for a message of this mission; else the answer to one of another mission on our domain:
-        before the start (INIT) the planner refuses to run beside it, later it ignores it (warning)."""
+        before the start (INIT, our own mission not yet heard running) the planner refuses to run beside
+        it; once its own mission is live it ignores the other one (warning), which must refuse instead."""
         if same_mission(msg, self.cfg.mission_id):
             return None
-        if self.phase == Phase.INIT:
+        if self.phase == Phase.INIT and not self.mission_running:
             return [Fatal(f'another mission ({msg.mission!r}, heard on its {msg.KIND}) is live on this ROS domain; '
                           f'this is mission {self.cfg.mission_id!r}: give each mission its own ROS_DOMAIN_ID')]
         return self._reject('other_mission', f'ignored a {msg.KIND} of mission {msg.mission!r} (this is mission '
@@ -522,6 +524,7 @@ class PlannerCore:
         return self._hold(now, f'target found by {msg.robot} at node {msg.node}')
 
     def on_mission_status(self, msg: MissionStatus, now: float) -> List[Command]:
+        self.mission_running = self.mission_running or msg.state == 'running'
         if msg.state == 'running' or self.phase in (Phase.HOLDING, Phase.DONE):
             return []
         return self._hold(now, f'mission {msg.state} at step {msg.step}')
