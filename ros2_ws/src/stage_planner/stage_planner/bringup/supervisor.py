@@ -45,7 +45,8 @@ from stage_msgs_py.node_runner import EXIT_BAD_START
 
 from stage_planner.bringup.mission import (DEFAULT_RESTARTS, PROG, WATCH, Result, finish_result, new_result, prepare,
                                           watch_args)
-from stage_planner.bringup.nodes_spec import PLANNER_MODULE, SIM_MODULE, BringupConfig, NodeSpec, command
+from stage_planner.bringup.nodes_spec import (NODE_RUNNER, PLANNER_MODULE, SIM_MODULE, BringupConfig, NodeSpec,
+                                              command)
 
 # the line the mission watch prints at the end of the mission
 _END = re.compile(r'mission (captured|timeout|aborted) at step (\d+)')
@@ -201,7 +202,8 @@ def run(cfg: BringupConfig, timeout: float, quiet: bool = False, linger_s: float
             children.append(start(s, command(s, pfile, sys.executable), log))
         else:
             # the mission's end comes from /stage/mission_status, watched by a helper node
-            children.append(start(WATCH, [sys.executable, '-m', WATCH.module] + watch_args(cfg),
+            # through the node runner too: a mission stopped while it imports ends it without a traceback
+            children.append(start(WATCH, [sys.executable, '-m', NODE_RUNNER, WATCH.module] + watch_args(cfg),
                                   os.path.join(cfg.out_dir, 'logs', 'mission_watch.log')))
         end = time.monotonic() + (timeout if result['state'] == 'running' else 0.0)   # a failed start ends here
         while not done.is_set() and time.monotonic() < end:
