@@ -85,8 +85,8 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P('lookahead_samples', int, 'rollout lookahead over the policy (planners/lookahead.py): at most this many '
        'graphs per candidate move at each decision (every outcome of the unknown edges when there are at '
        'most this many, else this many prior draws); 0 = off. Each decision then simulates (valid moves x graphs) '
-       'continuations of up to T policy steps and blocks the node meanwhile (seconds with a learned '
-       'policy: measured latencies in results/learner_trials/README.md)', low=0),
+       'continuations of up to T policy steps and blocks the node meanwhile (about a second with a learned '
+       'policy on a 2-core machine: measured latencies in results/learner_trials/README.md)', low=0),
     _P('passable_prob', float, 'prior passability of every vulnerable edge (at most 1); < 0 = as in the map'),
     _P('num_robots', int, 'team-size override; 0 = as in the map', low=0),
     _P('horizon', int, 'horizon override; 0 = as in the map', low=0),
