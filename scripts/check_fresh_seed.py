@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import os
 import sys
@@ -54,11 +53,6 @@ def parse_args(argv=None) -> FreshConfig:
     return cfg
 
 
-def _sha(path: str) -> str:
-    with open(path, 'rb') as f:
-        return hashlib.sha256(f.read()).hexdigest()[:16]
-
-
 REFERENCE = 'optimistic'   # a planner evaluated on the fresh list too: did the list move, or the policy?
 
 
@@ -69,7 +63,7 @@ def fresh_eval(cfg: FreshConfig, row: dict, done: dict, method: str = '') -> dic
     seed, episodes, batch = cfg.fresh_seed, cfg.fresh_episodes, cfg.bench.eval_batch
     key = fresh_key(row, method)
     want = {'seed': seed, 'episodes': episodes, 'batch': batch,
-            'sha': None if method else _sha(os.path.join(REPO, row['policy']))}
+            'sha': None if method else rb.file_sha256(os.path.join(REPO, row['policy']))[:16]}
     if key in done and all(done[key].get(k) == v for k, v in want.items()):
         return done[key]
     topo = rb.topo_for(row['map_arg'], row['team_size'], row['horizon'])

@@ -106,7 +106,6 @@ class RolloutLookahead:
         for i in range(knowledge.static.N):
             rows, cand = np.nonzero(obs.action_mask[live, i])    # every valid move of robot i
             rows = live[rows]
-            known = None
             if best_cost is not None:    # the base's move of robot i: the team moves already scored
                 known = cand == chosen[rows, i]
                 rows, cand = rows[~known], cand[~known]
