@@ -68,7 +68,7 @@ def main(argv=None) -> int:
             with open(a.out, 'w') as f:     # after every evaluation: a stopped run keeps its curve
                 json.dump(rec, f, indent=1)
         if k < a.steps:
-            tr._actor_step(tr._imitation_ce(*tr._demo_batch()))
+            tr._step(tr.opt_a, tr.actor, tr._imitation_ce(*tr._demo_batch()))
     return 0
 
 

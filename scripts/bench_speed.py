@@ -151,27 +151,34 @@ def throughput(map_name: str, batch: int, steps: int, with_actor: bool) -> dict:
             'torch_threads': torch.get_num_threads()}
 
 
-def trainer_throughput(map_name: str, updates: int, config: str = '', batch: int = 0) -> dict:
+def trainer_throughput(map_name: str, updates: int, config: str = '', batch: int = 0, workers: int = 1) -> dict:
     """Env steps/s of whole training updates (rollout of B = 64 episodes + critic + actor steps,
-    ``stage_planner.learning.train.Trainer``; the first update, which warms up allocators, is not timed)."""
+    ``stage_planner.learning.train.Trainer``; the first update, which warms up allocators, is not timed).
+    ``workers > 1``: data-parallel over that many processes (``TrainConfig.workers``)."""
     import torch
     from topo_map.loader import load_map
+    from stage_planner.learning.parallel import Processes
     from stage_planner.learning.train import Trainer
     from stage_planner.learning.train_config import TrainConfig
     base = TrainConfig.from_yaml(config) if config else TrainConfig()
-    over = {'map': map_name, 'critic_warmup': 0, **({'batch_episodes': batch} if batch else {})}
+    over = {'map': map_name, 'critic_warmup': 0, 'workers': workers, **({'batch_episodes': batch} if batch else {})}
     cfg = TrainConfig.from_dict(over, base).validate()
     topo = load_map(map_name)
-    tr = Trainer(cfg, topo)
-    tr.update(0)
-    steps, t0, each = 0, time.perf_counter(), []
-    for k in range(1, updates + 1):
-        ts = time.perf_counter()
-        steps += tr.update(k)['env_steps']
-        each.append(time.perf_counter() - ts)
-    wall = time.perf_counter() - t0
+    with Processes(cfg, topo) as procs:
+        tr = Trainer(cfg, topo, procs.group)
+        procs.group.go()
+        tr.update(0)
+        steps, t0, each = 0, time.perf_counter(), []
+        for k in range(1, updates + 1):
+            ts = time.perf_counter()
+            procs.group.go()
+            steps += tr.update(k)['env_steps']
+            each.append(time.perf_counter() - ts)
+        wall = time.perf_counter() - t0
+        procs.group.finish(tr.actor, tr.critic)
     return {'map': map_name, 'n': topo.num_nodes, 'robots': len(topo.scenario.robots), 'batch': cfg.batch_episodes,
             'what': f'training updates ({os.path.basename(config) or "default TrainConfig"})', 'updates': updates,
+            'workers': workers,
             'env_steps': steps, 'wall_s': wall, 'steps_per_s': steps / wall, 's_per_update': wall / updates,
             'median_s_per_update': float(np.median(each)), 's_per_update_each': each,
             'torch_threads': torch.get_num_threads()}
@@ -205,9 +212,10 @@ def speed_targets(updates: int, command: str = '', describe: str = '') -> dict:
     out = {'package': os.path.dirname(os.path.abspath(stage_planner.__file__)), 'machine': machine(),
            'command': command, 'describe': describe}
     for m, yml in (('simple_case', 'train_simple_case.yaml'), ('office', 'bench_train.yaml')):
-        r = trainer_throughput(m, updates, os.path.join(cfg_dir, yml))
-        print(f'target train {m}: {r["s_per_update"]:.3f} s/update', file=sys.stderr, flush=True)
-        out[f'train_{m}'] = r
+        for w in (1, 2):
+            r = trainer_throughput(m, updates, os.path.join(cfg_dir, yml), workers=w)
+            print(f'target train {m}, {w} worker(s): {r["s_per_update"]:.3f} s/update', file=sys.stderr, flush=True)
+            out[f'train_{m}' + ('' if w == 1 else f'_w{w}')] = r
     for key, thr in (('eval_simple_case_10k', ''), ('eval_simple_case_10k_1thread', '1')):
         out[key] = eval_command_time(thr)
         print(f'target {key}: {out[key]["wall_s"]:.2f} s', file=sys.stderr, flush=True)
@@ -452,11 +460,13 @@ def targets_md(t: dict) -> List[str]:
          'evaluation = the command in a fresh process (imports included), wall time.', '',
          '| target | goal | ' + ' | '.join(runs) + ' |', '|---|---|' + '---|' * len(runs)]
     rows = (('train_simple_case', 'simple_case update (train_simple_case.yaml)', 's_per_update'),
+            ('train_simple_case_w2', 'the same, `--workers 2` (both cores, data-parallel)', 's_per_update'),
             ('train_office', 'office N=2 update (bench_train.yaml)', 's_per_update'),
+            ('train_office_w2', 'the same, `--workers 2` (both cores, data-parallel)', 's_per_update'),
             ('eval_simple_case_10k', '`' + ' '.join(EVAL_TARGET) + '`', 'wall_s'),
             ('eval_simple_case_10k_1thread', 'the same with `OMP_NUM_THREADS=1`', 'wall_s'))
     for key, what, field in rows:
-        goal = TARGETS.get(key, TARGETS['eval_simple_case_10k'])
+        goal = TARGETS.get(key.replace('_w2', ''), TARGETS['eval_simple_case_10k'])
         vals = []
         for r in runs:
             v = (t[r].get(key) or {}).get(field)

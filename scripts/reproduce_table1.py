@@ -106,7 +106,7 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
                             f'{np.mean([r["train_wall_s"] for r in rs]):.0f}' if rs else ''])
     here = (f'Machine: {os.cpu_count()} CPUs, {machine.cpu_model()}, {platform.platform()}; torch threads 1 per run'
             + (f'; {args.machine_note}' if args.machine_note else '') + '.')
-    lines = ['# Table I reproduction: STAGE ablations on simple_case (mean capture time, lower is better)', '',
+    lines = [f'# {args.title} (mean capture time, lower is better)', '',
              here if wall > 0 or not os.path.isfile(args.md) else _machine_line(args.md, here), '',
              'Command(s): ' + ', '.join(f'`{c}`' for c in sorted({r.get('command', '') for r in runs} or {''})), '',
              f'Protocol (ours, reduced): {nseeds} training seed(s) per cell, training config '
@@ -171,7 +171,11 @@ def main(argv=None) -> int:
     ap.add_argument('--train-eval-episodes', type=int, default=None,
                     help='override TrainConfig.eval_episodes (periodic greedy checks during training)')
     ap.add_argument('--variants', default=','.join(PAPER))
-    ap.add_argument('--config', default=CONFIG)
+    ap.add_argument('--config', default=CONFIG, help='TrainConfig YAML every run starts from')
+    ap.add_argument('--ps', default=','.join(map(str, PS)),
+                    help='comma-separated subset of the passability priors 0.3,0.5,0.7 (split a run over processes)')
+    ap.add_argument('--title', default='Table I reproduction: STAGE ablations on simple_case',
+                    help='heading of the markdown table')
     ap.add_argument('--machine-note', default='', help='what else ran on the machine (written beside its name)')
     ap.add_argument('--work', default=os.path.join(REPO, 'results', 'table1_runs'))
     ap.add_argument('--md', default=os.path.join(REPO, 'results', 'table1.md'))
@@ -182,12 +186,20 @@ def main(argv=None) -> int:
     if bad:
         print(f'reproduce_table1: unknown variant(s) {", ".join(bad)} (choose from {", ".join(PAPER)})', file=sys.stderr)
         return 2
+    try:
+        ps = [float(x) for x in args.ps.split(',') if x]
+    except ValueError:
+        ps = None
+    if not ps or any(p not in PS for p in ps):
+        print(f'reproduce_table1: --ps {args.ps!r}: choose a comma-separated subset of {",".join(map(str, PS))}',
+              file=sys.stderr)
+        return 2
     os.makedirs(args.work, exist_ok=True)
     opt = exact_optima()
     t0 = time.time()
     runs, trained = [], 0
     for seed in range(args.seeds):
-        for p in PS:
+        for p in ps:
             for v in variants:
                 path = os.path.join(args.work, f'{v}_p{int(round(p * 10)):02d}_s{seed}.json')
                 if os.path.isfile(path):

@@ -261,17 +261,21 @@ def test_table1_counts_seeds_within_two_percent_of_the_optimum(tmp_path):
              'updates_run': 3, 'episodes_trained': 8, 'train_wall_s': 1.0, 'command': 'x'}))
     md, csv_ = tmp_path / 't.md', tmp_path / 't.csv'
     args = t1.argparse.Namespace(work=str(work), md=str(md), csv=str(csv_), config=t1.CONFIG, updates=None,
-                                 max_minutes=None, train_eval_episodes=None, episodes=10, machine_note='quiet')
+                                 max_minutes=None, train_eval_episodes=None, episodes=10, machine_note='quiet',
+                                 title='Default recipe on simple_case')
     t1.write_table([], opt, args, 0.0)
     text = md.read_text()
+    assert text.startswith('# Default recipe on simple_case (mean capture time')
     assert '| STAGE | not run | not run | 1 of 2 |' in text
     assert '2 training seed(s) per cell' in text and 'quiet' in text
     assert '4.305 ± 0.095' in text          # mean and SD over the two seeds
 
 
-def test_table1_unknown_variant_is_one_line_error(tmp_path):
-    r = _run('reproduce_table1.py', '--variants', 'none,bogus', '--work', str(tmp_path / 'w'))
-    assert r.returncode == 2 and 'bogus' in r.stderr and len(r.stderr.strip().splitlines()) == 1
+@pytest.mark.parametrize('argv, words', [(['--variants', 'none,bogus'], 'bogus'),
+                                         (['--ps', '0.4'], "--ps '0.4'"), (['--ps', 'x'], "--ps 'x'")])
+def test_table1_bad_flag_is_one_line_error(tmp_path, argv, words):
+    r = _run('reproduce_table1.py', *argv, '--work', str(tmp_path / 'w'))
+    assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / 'w').exists()
 
 

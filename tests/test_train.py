@@ -63,6 +63,8 @@ def test_validate():
     (['--anchor-kl', '-1'], 'anchor_kl must be >= 0'),
     (['--explore-mode', 'bogus'], 'explore_mode'),
     (['--imitation', 'exact'], 'imitation must be'),
+    (['--workers', '0'], 'workers must be >= 1'),
+    (['--workers', '9', '--batch-episodes', '8'], 'workers must be >= 1 and <= batch_episodes'),
 ])
 def test_cli_bad_flags_one_line_exit_2(tmp_path, capsys, argv, words):
     out = str(tmp_path / 'x.pt')

@@ -294,13 +294,33 @@ def _check_geometry(topo: TopoMap):
                        f'({topo.arrival_radius} m): arrival would be ambiguous')
 
 
+def _components(nodes, edges) -> List[List]:
+    """Connected components (each sorted) of the undirected graph, in order of their first node."""
+    nbrs: Dict[Any, list] = {v: [] for v in nodes}
+    for a, b in edges:
+        nbrs[a].append(b)
+        nbrs[b].append(a)
+    seen, comps = set(), []
+    for v in nodes:
+        if v in seen:
+            continue
+        seen.add(v)
+        comp, stack = [v], [v]
+        while stack:
+            for w in nbrs[stack.pop()]:
+                if w not in seen:
+                    seen.add(w)
+                    comp.append(w)
+                    stack.append(w)
+        comps.append(sorted(comp))
+    return comps
+
+
 def _check_connected(topo: TopoMap):
-    import networkx as nx
-    g = nx.Graph()
-    g.add_nodes_from(topo.node_ids)
-    g.add_edges_from(e for e in topo.edges if edge_key(*e) not in topo.vulnerable)
-    if not nx.is_connected(g):
-        comps = sorted((sorted(c) for c in nx.connected_components(g)), key=len)
+    # a plain search: importing networkx here would cost every map load (and stage-eval) ~0.2 s
+    comps = _components(topo.node_ids, [e for e in topo.edges if edge_key(*e) not in topo.vulnerable])
+    if len(comps) > 1:
+        comps = sorted(comps, key=len)
         raise MapError(topo.source, 'graph',
                        f'disconnected when every vulnerable edge is blocked (isolated: nodes {comps[0]})')
 

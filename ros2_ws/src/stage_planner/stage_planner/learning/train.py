@@ -44,6 +44,7 @@ from stage_planner.learning.critic import counterfactual_baseline
 from stage_planner.learning.learned_policy import (LearnedPolicy, actor_args, blind_observation, distinct_states,
                                                     obs_tensors, take_episodes)
 from stage_planner.learning.models import build_models
+from stage_planner.learning.parallel import Group, Processes, seed_offset, share
 from stage_planner.learning.train_config import TrainConfig
 from stage_planner.planners.baselines import BASELINES
 from stage_planner.planners.milp_planner import MilpConfig, MilpPlanner
@@ -88,22 +89,27 @@ def anchor_kl(anchor_logits: torch.Tensor, logp: torch.Tensor, mask: torch.Tenso
 
 # --------------------------------------------------------------------------- trainer
 class Trainer:
-    """Holds models, optimisers and the env; :meth:`update` runs one rollout + learning step."""
+    """Holds models, optimisers and the env; :meth:`update` runs one rollout + learning step.
+    ``group``: this process's place in a data-parallel run (:mod:`stage_planner.learning.parallel`);
+    it rolls out its share of the ``batch_episodes`` with its own seeds."""
 
-    def __init__(self, cfg: TrainConfig, topo):
+    def __init__(self, cfg: TrainConfig, topo, group: Optional[Group] = None):
         self.cfg, self.topo = cfg, topo
+        self.group = group or Group()
+        self.seed = cfg.seed + seed_offset(self.group.rank)       # this process's episodes
         torch.manual_seed(cfg.seed)
-        self.env = SearchEnv(topo, EnvConfig(batch_size=cfg.batch_episodes, seed=cfg.seed,
+        self.env = SearchEnv(topo, EnvConfig(batch_size=self._share(cfg.batch_episodes), seed=self.seed,
                                              expected_capture=cfg.expected_capture))
         self.static = self.env.static
         self.actor, self.critic = build_models(cfg, self.static)
+        self.group.same_start(self.actor, self.critic)
         self.target = copy.deepcopy(self.critic).requires_grad_(False)
         self.opt_a = torch.optim.Adam(_param_groups(self.actor, cfg.lr_actor, cfg.lr_encoder))
         for g in self.opt_a.param_groups:          # actor_lr_after_imitation scales these
             g['initial_lr'] = g['lr']
         self.opt_c = torch.optim.Adam(_param_groups(self.critic, cfg.lr_critic, cfg.lr_encoder))
-        self.gen = torch.Generator().manual_seed(cfg.seed + 1)
-        self.np_rng = np.random.default_rng(cfg.seed + 2)
+        self.gen = torch.Generator().manual_seed(self.seed + 1)
+        self.np_rng = np.random.default_rng(self.seed + 2)
         self.info_bits = binary_entropy_bits(self.static.prior)          # [E]
         self.episodes_done = 0
         # imitation: a rule-based teacher labels every state the actor's rollouts visit (DAgger);
@@ -116,6 +122,9 @@ class Trainer:
         elif cfg.imitation is not None:
             self.teacher = BASELINES[cfg.imitation]()
 
+    def _share(self, total: int) -> int:
+        return share(total, self.group.world, self.group.rank)
+
     # ---- rollout --------------------------------------------------------
     @torch.no_grad()
     def demonstrations(self, teacher, driver=None, round_: int = 0) -> Dict[str, torch.Tensor]:
@@ -124,7 +133,8 @@ class Trainer:
         actor), each labelled by the teacher: the actor's input tensors plus ``teacher [R, N]``, the
         teacher's action slots."""
         cfg = self.cfg
-        env = SearchEnv(self.topo, EnvConfig(batch_size=cfg.imitation_demo_episodes, seed=cfg.seed + 3 + 1000 * round_))
+        env = SearchEnv(self.topo, EnvConfig(batch_size=self._share(cfg.imitation_demo_episodes),
+                                             seed=self.seed + 3 + 1000 * round_))
         obs, rows = env.reset(), []
         while not env.done.all():
             live = torch.from_numpy(np.flatnonzero(~env.done))
@@ -231,7 +241,7 @@ class Trainer:
             ot['survival'] = torch.from_numpy(info['survival'].astype(np.float32)) if 'survival' in info \
                 else torch.ones(B)
             steps.append(ot)
-        self.episodes_done += env.B
+        self.episodes_done += self.cfg.batch_episodes
         out = {k: torch.stack([s[k] for s in steps]) for k in steps[0]}
         # alive [S, B]: P(the step is reached uncaught) -- 1 on live steps unless expected_capture
         surv = out['survival']
@@ -291,19 +301,16 @@ class Trainer:
         f = self._flat(ro, idx)
         # ---- critic (target computed once per update from the Polyak target critic)
         y = self.td_targets(ro, f, idx)
-        c_loss = torch.tensor(0.0)
+        c_loss, wc = torch.tensor(0.0), self.group.weight(len(idx))   # wc: this process's share of the rows
         for _ in range(cfg.critic_steps):
             q = self._critic_q(self.critic, f)
             c_loss = ((q - y) ** 2).mean()
-            self.opt_c.zero_grad()
-            c_loss.backward()
-            nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.grad_clip)
-            self.opt_c.step()
+            self._step(self.opt_c, self.critic, c_loss * wc)
         with torch.no_grad():
             for pt, p in zip(self.target.parameters(), self.critic.parameters()):
                 pt.lerp_(p, cfg.target_tau)
-        stats = {'critic_loss': float(c_loss.detach()), 'capture_time': float(ro['capture_time'].mean()),
-                 'env_steps': int(ro['live'].sum())}
+        stats = {'critic_loss': float(c_loss.detach()), 'capture_time': float(self.group.mean(ro['capture_time'])),
+                 'env_steps': int(self.group.sum(ro['live'].sum()))}
         bc = cfg.imitation_coef(k)
         if k < cfg.critic_warmup and bc == 0:
             return stats
@@ -315,6 +322,7 @@ class Trainer:
         beta = cfg.beta(k)
         for g in self.opt_a.param_groups:
             g['lr'] = g['initial_lr'] * cfg.actor_lr_scale(k)
+        wa = self.group.weight(len(f['actions']))                             # share of the actor's rows
         logits = self.actor(*actor_args(f))
         logp = torch.log_softmax(logits, -1)                                   # [SB, N, A]
         with torch.no_grad():
@@ -324,33 +332,35 @@ class Trainer:
             m = torch.ones_like(q_a, dtype=torch.bool)
             if cfg.counterfactual:
                 adv = q_a - counterfactual_baseline(q_cf, logp)
-                stats['adv_std'] = float(adv.std())        # before normalisation: how much the critic ranks
+                std = self.group.std(adv[m])
+                stats['adv_std'] = float(std)        # before normalisation: how much the critic ranks
                 if cfg.normalize_adv:
-                    adv = (adv - adv[m].mean()) / (adv[m].std() + 1e-6)
+                    adv = (adv - self.group.mean(adv[m])) / (std + 1e-6)
             else:
                 adv = q_a
                 if cfg.normalize_adv:
-                    adv = adv / (adv[m].std() + 1e-6)
+                    adv = adv / (self.group.std(adv[m]) + 1e-6)
         w = None
         if cfg.expected_capture:   # each step counts with the probability that it is reached
-            w = (f['alive'] / f['alive'].mean().clamp_min(1e-9)).unsqueeze(-1)
+            w = (f['alive'] / self.group.mean(f['alive']).clamp_min(1e-9)).unsqueeze(-1)
         if not f['learn_robot'].all():   # a prefix explorer's own (non-actor) action is not learned from
             lr_ = f['learn_robot'].float()
             w = lr_ if w is None else w * lr_
         # the policy gradient waits for the critic's warm-up; imitation (if on) does not
         a_loss = actor_loss(logp, f['actions'], adv, beta, w) \
-            * float(k >= cfg.critic_warmup)
+            * float(k >= cfg.critic_warmup) * wa
         if bc > 0:
-            ce = self._imitation_ce(logp, f) if self.demo is None else self._imitation_ce(*self._demo_batch())
-            a_loss = a_loss + bc * ce
+            ce, wd = (self._imitation_ce(logp, f), wa) if self.demo is None else self._demo_ce()
+            a_loss = a_loss + bc * ce * wd
             stats['imitation_ce'] = float(ce.detach())   # before this update's steps
         if self.anchor is not None:
             kl = anchor_kl(self.anchor(*actor_args(f)), logp, f['action_mask'])
-            a_loss = a_loss + cfg.anchor_kl * kl
+            a_loss = a_loss + cfg.anchor_kl * kl * wa
             stats['anchor_kl'] = float(kl.detach())
-        self._actor_step(a_loss)
+        self._step(self.opt_a, self.actor, a_loss)
         for _ in range(cfg.imitation_steps if bc > 0 else 0):   # supervised steps: the batch can be reused
-            self._actor_step(bc * self._imitation_ce(*self._demo_batch(f)))
+            ce, wd = self._demo_ce(f)
+            self._step(self.opt_a, self.actor, bc * ce * wd)
         with torch.no_grad():
             ent = masked_entropy(logp, f['action_mask']).mean()
         stats.update(actor_loss=float(a_loss.detach()), beta=beta, entropy=float(ent))
@@ -380,8 +390,8 @@ class Trainer:
         returns the last step's cross-entropy (None for 0 steps)."""
         ce = None
         for _ in range(steps):
-            loss = self._imitation_ce(*self._demo_batch())
-            self._actor_step(loss)
+            loss, w = self._demo_ce()
+            self._step(self.opt_a, self.actor, loss * w)
             ce = float(loss.detach())
         return ce
 
@@ -397,11 +407,18 @@ class Trainer:
         """Mean cross-entropy of the teacher's actions under ``logp [R, N, A]`` (``imitation``)."""
         return -logp.gather(-1, f['teacher'].unsqueeze(-1)).mean()
 
-    def _actor_step(self, loss: torch.Tensor) -> None:
-        self.opt_a.zero_grad()
+    def _demo_ce(self, f=None):
+        """``(cross-entropy, this process's share of the rows)`` on a :meth:`_demo_batch`."""
+        logp, mb = self._demo_batch(f)
+        return self._imitation_ce(logp, mb), self.group.weight(len(mb['teacher']))
+
+    def _step(self, opt: torch.optim.Optimizer, module: nn.Module, loss: torch.Tensor) -> None:
+        """One optimiser step of ``module`` on ``loss`` (gradients summed over the processes)."""
+        opt.zero_grad()
         loss.backward()
-        nn.utils.clip_grad_norm_(self.actor.parameters(), self.cfg.grad_clip)
-        self.opt_a.step()
+        self.group.grads(module.parameters())
+        nn.utils.clip_grad_norm_(module.parameters(), self.cfg.grad_clip)
+        opt.step()
 
     def policy(self) -> LearnedPolicy:
         return LearnedPolicy(self.actor, self.static, self.cfg.structure_blind)
@@ -412,7 +429,16 @@ def train(cfg: TrainConfig, topo, progress: bool = True, log=print) -> dict:
     'git_commit'}`` (the commit of the code when training started)."""
     limit_threads(max(1, cfg.threads))
     t0, commit = time.time(), git_commit()     # the code that trains, not the checkout at save time
-    tr = Trainer(cfg, topo)
+    with Processes(cfg, topo) as procs:        # workers > 1: the other training processes
+        out = _train_loop(cfg, topo, procs.group, t0, progress, log)
+    out['wall_time'] = time.time() - t0
+    out['git_commit'] = commit
+    return out
+
+
+def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool, log) -> dict:
+    """:func:`train` in process 0 of ``group``: its updates, evaluations and best checkpoint."""
+    tr = Trainer(cfg, topo, group)
     eval_seed = cfg.eval_seed()
     curve = []
     best_state, best = None, None
@@ -447,6 +473,7 @@ def train(cfg: TrainConfig, topo, progress: bool = True, log=print) -> dict:
     do_eval(0)
     k = 0
     for k in range(cfg.updates):
+        group.go()                             # the other processes run this update too
         st = tr.update(k)
         last.update(st)
         if (k + 1) % cfg.eval_every == 0 or k + 1 == cfg.updates:
@@ -462,6 +489,6 @@ def train(cfg: TrainConfig, topo, progress: bool = True, log=print) -> dict:
             break
     if bar is not None:
         bar.close()
+    group.finish(tr.actor, tr.critic)          # the other processes stop; their models must equal ours
     tr.actor.load_state_dict(best_state)
-    return {'trainer': tr, 'best_state': best_state, 'best_eval': best, 'curve': curve,
-            'wall_time': time.time() - t0, 'updates_run': k + 1, 'git_commit': commit}
+    return {'trainer': tr, 'best_state': best_state, 'best_eval': best, 'curve': curve, 'updates_run': k + 1}

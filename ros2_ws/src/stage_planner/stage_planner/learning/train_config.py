@@ -59,6 +59,8 @@ class TrainConfig:
     batch_episodes: int = 64          # B: episodes rolled out together per update
     max_minutes: float = 10.0         # stop early (keeping the best checkpoint) after this wall time
     threads: int = 1                  # threads of torch and numpy's BLAS (1 leaves the other cores to parallel runs)
+    workers: int = 1                  # training processes (data-parallel: each rolls out its share of the batch_episodes,
+                                      # gradients summed; learning/parallel.py); 1: this process only
     # ---- optimisation
     lr_actor: float = 1e-3            # alpha_a: actor head + time embedding
     lr_critic: float = 1e-3           # alpha_c: critic head f_phi + time embedding
@@ -181,6 +183,9 @@ class TrainConfig:
         checks = [
             (self.updates >= 1, 'updates must be >= 1'),
             (self.batch_episodes >= 1, 'batch_episodes must be >= 1'),
+            (1 <= self.workers <= self.batch_episodes, 'workers must be >= 1 and <= batch_episodes'),
+            (self.imitation != 'milp' or self.workers <= self.imitation_demo_episodes,
+             'workers must be <= imitation_demo_episodes (each worker labels its share)'),
             (self.passable_prob is None or 0.0 <= self.passable_prob <= 1.0, 'passable_prob must be in [0, 1]'),
             (self.num_robots is None or self.num_robots >= 1, 'num_robots must be >= 1 or null'),
             (self.horizon is None or self.horizon >= 1, 'horizon must be >= 1 or null'),
