@@ -478,11 +478,13 @@ def targets_md(t: dict) -> List[str]:
         m = t[r].get('machine') or {}
         ev = t[r].get('eval_simple_case_10k') or {}
         L.append(f'- {r}: {t[r].get("describe") or "package"} (`{t[r].get("package")}`), `{t[r].get("command")}`; '
-                 f'load average at start {m.get("loadavg")}; mean capture time of the evaluation '
+                 f'CPU {m.get("cpu_model")}, load average at start {m.get("loadavg")}; mean capture time of the evaluation '
                  f'{ev.get("mean_capture_time")}; evaluator seconds (as given / 1 thread) '
                  f'{ev.get("evaluator_s", float("nan")):.2f} / '
                  f'{(t[r].get("eval_simple_case_10k_1thread") or {}).get("evaluator_s", float("nan")):.2f}')
-    L += ['', 'Without `OMP_NUM_THREADS` torch runs 2 intra-op threads on this 2-core machine; while other jobs '
+    L += ['', 'The two columns ran on whatever machine of this kind the session had (CPU named above): a '
+          'different CPU moves every number, so a ratio across the columns mixes the code\'s gain with the CPU\'s.',
+          '', 'Without `OMP_NUM_THREADS` torch runs 2 intra-op threads on this 2-core machine; while other jobs '
           'keep the second core busy, every multi-threaded op waits for it, which dominates small forwards '
           '(the evaluator after de-duplication, B = 1 latency with 2 threads in (b)).']
     return L
