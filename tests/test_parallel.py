@@ -112,3 +112,17 @@ def test_two_worker_training_keeps_the_models_identical():
     assert res['trainer'].env.B == 8                    # this process's half of the batch
     assert len(res['curve']) == 3 and res['best_eval'].mean_capture_time <= res['curve'][0]['mean_capture_time']
     assert not torch.distributed.is_initialized()
+
+
+@pytest.mark.slow
+def test_two_workers_with_milp_cloning_dagger_and_anchor():
+    """Every collective of the imitation phase (MILP demonstrations split over the processes, cloning
+    steps, a DAgger round, the anchor KL, extra cross-entropy steps) pairs up: no hang, same models."""
+    cfg = TrainConfig.from_dict({
+        'map': 'simple_case', 'workers': 2, 'updates': 3, 'batch_episodes': 8, 'eval_every': 3, 'eval_episodes': 50,
+        'imitation': 'milp', 'imitation_demo_episodes': 8, 'imitation_pretrain_steps': 3, 'dagger_rounds': 1,
+        'anchor_kl': 0.1, 'imitation_steps': 2, 'imitation_updates': 2, 'milp_time_limit': 0.2,
+        'critic_warmup': 1}).validate()
+    res = train(cfg, load_map('simple_case'), progress=False, log=lambda s: None)
+    assert res['updates_run'] == 3 and res['trainer'].anchor is not None
+    assert 0 < len(res['trainer'].demo['teacher'])

@@ -469,7 +469,8 @@ def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool,
     if ce is not None:
         log(f'stage-train: {cfg.imitation_pretrain_steps} behaviour-cloning steps x {1 + cfg.dagger_rounds} '
             f'(dagger_rounds {cfg.dagger_rounds}) on {len(tr.demo["teacher"])} demonstration rows '
-            f'(cross-entropy {ce:.3f}), wall {time.time() - t0:.0f} s')
+            + (f'in process 0 of {group.world} ' if group.world > 1 else '')
+            + f'(cross-entropy {ce:.3f}), wall {time.time() - t0:.0f} s')
     do_eval(0)
     k = 0
     for k in range(cfg.updates):
