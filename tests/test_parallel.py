@@ -126,3 +126,14 @@ def test_two_workers_with_milp_cloning_dagger_and_anchor():
     res = train(cfg, load_map('simple_case'), progress=False, log=lambda s: None)
     assert res['updates_run'] == 3 and res['trainer'].anchor is not None
     assert 0 < len(res['trainer'].demo['teacher'])
+
+
+def test_stage_train_with_a_dead_worker_is_one_line_exit_1(tmp_path, monkeypatch, capsys):
+    from stage_planner.cli import train as train_cli
+    monkeypatch.setattr(parallel.sys, 'executable', '/bin/false')
+    out = tmp_path / 'x.pt'
+    assert train_cli.main(['--map', 'simple_case', '--workers', '2', '--updates', '1', '--no-progress',
+                           '--out', str(out)]) == 1
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last == 'stage-train: training process 1 exited with code 1 before training started (see its message above)'
+    assert not out.exists() and not torch.distributed.is_initialized()

@@ -152,7 +152,11 @@ def main(argv: Optional[List[str]] = None) -> int:
     print('stage-train config: ' + ', '.join(f'{k}={v}' for k, v in cfg.to_dict().items()), file=sys.stderr)
     print(f'stage-train derived: total_episodes={cfg.total_episodes()}, beta {cfg.beta(0):.4g} -> '
           f'{cfg.beta(cfg.updates):.4g}', file=sys.stderr)
-    res = train(cfg, topo, progress=not args.no_progress, log=lambda s: print(s, file=sys.stderr))
+    from stage_planner.learning.parallel import WorkerError
+    try:
+        res = train(cfg, topo, progress=not args.no_progress, log=lambda s: print(s, file=sys.stderr))
+    except WorkerError as e:          # --workers > 1: another training process died (its traceback is above)
+        return fail('stage-train', str(e), code=1)
     tr = res['trainer']
     fe = final_eval(cfg, topo, tr.policy(), args.out)
     opt = exact_optimum(topo)
