@@ -597,3 +597,12 @@ def test_a_configuration_another_run_finished_meanwhile_is_read_not_run(tmp_path
     monkeypatch.setattr(ev, 'evaluate', lambda *a, **k: pytest.fail('evaluated again'))
     again = rb.run_task(cfg, 'simple_case', 2, 'optimistic', None)
     assert again['capture_times'] == list(first['capture_times']) and again['total_s'] == 0.0
+
+
+@pytest.mark.slow
+def test_bench_speed_times_training_updates_with_two_workers():
+    bs = _load('bench_speed')
+    r = bs.trainer_throughput('simple_case', 1, os.path.join(REPO, 'ros2_ws', 'src', 'stage_planner', 'config',
+                                                             'train_simple_case.yaml'), batch=4, workers=2)
+    assert r['workers'] == 2 and r['batch'] == 4 and r['updates'] == 1 and r['s_per_update'] > 0
+    assert r['env_steps'] > 0
