@@ -8,7 +8,9 @@ they visit; the rows join the set, and ``--steps`` cross-entropy steps move the 
 labels. After each round the actor is scored on a validation list (``--val-seed``, not the
 benchmark's), and the best is kept (the original counts as round 0). The kept actor and the
 original are then evaluated on the benchmark's list (eval seed 7, batch 50) and compared, with the
-benchmark's other methods on the same episodes.
+benchmark's other methods on the same episodes. With ``--out`` the state after each round is kept
+in ``<out>.rounds.pt``: the same command resumes an interrupted run after its last round (the same
+result as without the interruption), and the file goes once the record is written.
 
 This measures whether one policy-improvement step survives distillation: if the distilled actor
 keeps most of the lookahead's gain at the actor's speed, the recipe can end with it.
@@ -80,10 +82,38 @@ def parse(argv) -> DistillConfig:
     return cfg
 
 
+def rounds_path(cfg: DistillConfig) -> str:
+    """Where the state after each round is kept (``--out`` given), so an interrupted run resumes."""
+    return cfg.out + '.rounds.pt'
+
+
+def save_rounds(cfg: DistillConfig, state: dict) -> None:
+    if cfg.out:
+        import torch
+        os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)
+        torch.save(state, rounds_path(cfg) + '.tmp')
+        os.replace(rounds_path(cfg) + '.tmp', rounds_path(cfg))
+
+
+def resume_state(cfg: DistillConfig):
+    """The saved state of an interrupted run with the same config (None: start afresh); a state
+    saved under another config is an error, not silently replaced."""
+    if not cfg.out or not os.path.exists(rounds_path(cfg)):
+        return None
+    import torch
+    state = torch.load(rounds_path(cfg), weights_only=False)    # written by this script
+    if state.get('config') != asdict(cfg):
+        diff = sorted(k for k in asdict(cfg) if (state.get('config') or {}).get(k) != asdict(cfg)[k])
+        raise UsageError(f'{rounds_path(cfg)} holds an interrupted run with other flags ({", ".join(diff)}): '
+                         f'delete it or pass the same flags')
+    return state
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
         cfg = parse(argv)
+        state = resume_state(cfg)
     except UsageError as e:
         print(f'trial_distill.py: error: {e}', file=sys.stderr)
         return 2
@@ -114,10 +144,20 @@ def main(argv=None) -> int:
     tr.actor.load_state_dict(actor.state_dict())
     teacher = LookaheadPolicy(topo, base, cfg.samples, seed=cfg.seed, min_gain=cfg.min_gain)
     val = lambda pol: evaluate(topo, pol, cfg.val_episodes, cfg.val_seed, cfg.eval_batch).mean_capture_time
-    curve = [{'round': 0, 'rows': 0, 'val': val(tr.policy()), 'wall_s': time.time() - t0}]
-    best = (curve[0]['val'], 0, copy.deepcopy(tr.actor.state_dict()))
-    print(f'round 0: validation {curve[0]["val"]:.3f}', file=sys.stderr, flush=True)
-    for r in range(1, cfg.rounds + 1):
+    if state is None:
+        curve = [{'round': 0, 'rows': 0, 'val': val(tr.policy()), 'wall_s': time.time() - t0}]
+        best = (curve[0]['val'], 0, copy.deepcopy(tr.actor.state_dict()))
+        print(f'round 0: validation {curve[0]["val"]:.3f}', file=sys.stderr, flush=True)
+    else:                     # an interrupted run with this config: go on after its last round
+        curve, best = state['curve'], state['best']
+        t0 -= curve[-1]['wall_s']
+        tr.actor.load_state_dict(state['actor'])
+        tr.opt_a.load_state_dict(state['opt'])
+        tr.demo = state['demo']
+        tr.gen.set_state(state['gen'])
+        tr.np_rng.bit_generator.state = state['np_rng']
+        print(f'trial_distill: resuming after round {curve[-1]["round"]} ({rounds_path(cfg)})', file=sys.stderr, flush=True)
+    for r in range(curve[-1]['round'] + 1, cfg.rounds + 1):
         tr.add_demonstrations(teacher, driver=tr.policy(), round_=r)
         tr.cloning_steps(cfg.steps)
         v = val(tr.policy())
@@ -126,6 +166,9 @@ def main(argv=None) -> int:
               file=sys.stderr, flush=True)
         if v < best[0]:
             best = (v, r, copy.deepcopy(tr.actor.state_dict()))
+        save_rounds(cfg, {'config': asdict(cfg), 'curve': curve, 'best': best, 'actor': tr.actor.state_dict(),
+                          'opt': tr.opt_a.state_dict(), 'demo': tr.demo, 'gen': tr.gen.get_state(),
+                          'np_rng': tr.np_rng.bit_generator.state})
     tr.actor.load_state_dict(best[2])
     final = {who: evaluate(topo, pol, cfg.episodes, cfg.eval_seed, cfg.eval_batch).capture_times.astype(float)
              for who, pol in (('base', base), ('distilled', tr.policy()))}
@@ -144,6 +187,8 @@ def main(argv=None) -> int:
         with open(cfg.out + '.tmp', 'w') as f:
             json.dump(rec, f, indent=1)
         os.replace(cfg.out + '.tmp', cfg.out)
+        if os.path.exists(rounds_path(cfg)):
+            os.remove(rounds_path(cfg))       # the record is whole: nothing to resume
     print(json.dumps({k: v for k, v in rec.items() if k != 'curve'}))
     return 0
 

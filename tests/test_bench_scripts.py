@@ -589,6 +589,39 @@ def test_trial_distill_keeps_the_best_validated_round_and_saves_it_with_a_card(t
     assert rec['paired_difference']['mean'] == pytest.approx(rec['distilled']['mean'] - rec['base']['mean'])
 
 
+DISTILL_TINY = ['--map', 'simple_case', '--horizon', '20', '--policy', 'policies/simple_case/p05.pt', '--rounds', '2',
+                '--demo-episodes', '8', '--steps', '3', '--val-episodes', '40', '--episodes', '40', '--eval-batch', '20',
+                '--samples', '2']
+
+
+@pytest.mark.slow
+def test_trial_distill_resumes_after_its_last_round_as_if_never_interrupted(tmp_path, monkeypatch):
+    whole = tmp_path / 'whole.json'
+    assert _run_in_process('trial_distill.py', *DISTILL_TINY, '--out', str(whole)).returncode == 0
+    from stage_planner.learning.train import Trainer
+    real, calls = Trainer.cloning_steps, []
+
+    def dies_in_round_2(self, steps):
+        calls.append(steps)
+        if len(calls) == 2:
+            raise RuntimeError('killed')
+        return real(self, steps)
+    monkeypatch.setattr(Trainer, 'cloning_steps', dies_in_round_2)
+    out = tmp_path / 'cut.json'
+    with pytest.raises(RuntimeError, match='killed'):
+        _run_in_process('trial_distill.py', *DISTILL_TINY, '--out', str(out))
+    assert (tmp_path / 'cut.json.rounds.pt').exists() and not out.exists()
+    monkeypatch.setattr(Trainer, 'cloning_steps', real)
+    # other flags than the interrupted run's: refused, the saved rounds kept
+    r = _run_in_process('trial_distill.py', *DISTILL_TINY, '--steps', '4', '--out', str(out))
+    assert r.returncode == 2 and 'holds an interrupted run with other flags (steps)' in r.stderr
+    r = _run_in_process('trial_distill.py', *DISTILL_TINY, '--out', str(out))
+    assert r.returncode == 0 and 'resuming after round 1' in r.stderr, r.stderr[-1500:]
+    a, b = json.loads(whole.read_text()), json.loads(out.read_text())
+    assert [c['val'] for c in b['curve']] == [c['val'] for c in a['curve']]
+    assert b['distilled'] == a['distilled'] and not (tmp_path / 'cut.json.rounds.pt').exists()
+
+
 def test_a_configuration_another_run_finished_meanwhile_is_read_not_run(tmp_path, monkeypatch):
     rb = _load('run_benchmarks')
     cfg, _ = rb.parse_args(['--smoke', '--methods', 'optimistic', '--out', str(tmp_path), '--policies', str(tmp_path)])
