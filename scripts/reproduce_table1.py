@@ -41,7 +41,7 @@ def run_one(variant: str, p: float, seed: int, args) -> dict:
     from stage_planner.learning.train import train
     from stage_planner.learning.train_config import TrainConfig
     tc = TrainConfig.from_yaml(args.config)
-    over = {'passable_prob': p, 'seed': seed, 'ablation': variant, 'threads': 1}
+    over = {'passable_prob': p, 'seed': seed, 'ablation': variant, 'threads': 1, 'workers': args.workers}
     if args.updates:
         over['updates'] = args.updates
     if args.max_minutes:
@@ -113,6 +113,7 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
              f'`{os.path.relpath(args.config, REPO)}`' + (f' with updates={args.updates}' if args.updates else '')
              + (f', max_minutes={args.max_minutes}' if args.max_minutes else '')
              + (f', eval_episodes={args.train_eval_episodes}' if args.train_eval_episodes else '')
+             + (f', workers={args.workers} (data-parallel)' if getattr(args, 'workers', 1) > 1 else '')
              + f'; each trained greedy policy evaluated over {args.episodes} episodes (uncaptured counts T = 20). '
              'Paper: 10 training runs x 1,000 searches. Exact optimum: `stage_planner.planners.exact` (full-information DP over team knowledge).',
              '', f'Training runs in the table: {len(runs)}; sum of their training wall times '
@@ -174,6 +175,8 @@ def main(argv=None) -> int:
     ap.add_argument('--config', default=CONFIG, help='TrainConfig YAML every run starts from')
     ap.add_argument('--ps', default=','.join(map(str, PS)),
                     help='comma-separated subset of the passability priors 0.3,0.5,0.7 (split a run over processes)')
+    ap.add_argument('--workers', type=int, default=1,
+                    help='training processes per run (TrainConfig.workers; data-parallel, 1 thread each)')
     ap.add_argument('--title', default='Table I reproduction: STAGE ablations on simple_case',
                     help='heading of the markdown table')
     ap.add_argument('--machine-note', default='', help='what else ran on the machine (written beside its name)')
@@ -193,6 +196,9 @@ def main(argv=None) -> int:
     if not ps or any(p not in PS for p in ps):
         print(f'reproduce_table1: --ps {args.ps!r}: choose a comma-separated subset of {",".join(map(str, PS))}',
               file=sys.stderr)
+        return 2
+    if args.workers < 1:
+        print(f'reproduce_table1: --workers must be >= 1, got {args.workers}', file=sys.stderr)
         return 2
     os.makedirs(args.work, exist_ok=True)
     opt = exact_optima()

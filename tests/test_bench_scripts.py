@@ -272,7 +272,8 @@ def test_table1_counts_seeds_within_two_percent_of_the_optimum(tmp_path):
 
 
 @pytest.mark.parametrize('argv, words', [(['--variants', 'none,bogus'], 'bogus'),
-                                         (['--ps', '0.4'], "--ps '0.4'"), (['--ps', 'x'], "--ps 'x'")])
+                                         (['--ps', '0.4'], "--ps '0.4'"), (['--ps', 'x'], "--ps 'x'"),
+                                         (['--workers', '0'], '--workers must be >= 1')])
 def test_table1_bad_flag_is_one_line_error(tmp_path, argv, words):
     r = _run('reproduce_table1.py', *argv, '--work', str(tmp_path / 'w'))
     assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1
