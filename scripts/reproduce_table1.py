@@ -91,7 +91,8 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
     agg = {}
     for r in runs:
         agg.setdefault((r['variant'], r['p']), []).append(r)
-    nseeds = max((len(v) for v in agg.values()), default=0)
+    counts = sorted({len(v) for v in agg.values()}) or [0]
+    nseeds = str(counts[0]) if len(counts) == 1 else f'{counts[0]}-{counts[-1]}'   # a sweep still running
     os.makedirs(os.path.dirname(args.md), exist_ok=True)
     with open(args.csv, 'w', newline='') as f:
         w = csv.writer(f)

@@ -269,6 +269,11 @@ def test_table1_counts_seeds_within_two_percent_of_the_optimum(tmp_path):
     assert '| STAGE | not run | not run | 1 of 2 |' in text
     assert '2 training seed(s) per cell' in text and 'quiet' in text
     assert '4.305 ± 0.095' in text          # mean and SD over the two seeds
+    (work / 'none_p05_s0.json').write_text(json.dumps(
+        {'variant': 'none', 'p': 0.5, 'seed': 0, 'mean_capture_time': 4.6, 'ci95': 0.06, 'episodes': 10,
+         'updates_run': 3, 'episodes_trained': 8, 'train_wall_s': 1.0, 'command': 'x'}))
+    t1.write_table([], opt, args, 0.0)
+    assert '1-2 training seed(s) per cell' in md.read_text()    # cells with unequal seed counts
 
 
 @pytest.mark.parametrize('argv, words', [(['--variants', 'none,bogus'], 'bogus'),
