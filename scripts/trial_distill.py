@@ -5,8 +5,7 @@ Each round, the current actor plays ``--demo-episodes`` greedy training episodes
 never the benchmark's list); the lookahead over the ORIGINAL checkpoint (the fixed teacher,
 ``stage_planner.planners.lookahead``, ``--samples`` graphs per candidate move) labels every state
 they visit; the rows join the set, and ``--steps`` cross-entropy steps move the actor toward the
-labels (``--temperature T > 0``: toward softmax(-cost / T) of the lookahead's expected capture time
-of every move, not only toward its best move). After each round the actor is scored on a validation list (``--val-seed``, not the
+labels. After each round the actor is scored on a validation list (``--val-seed``, not the
 benchmark's), and the best is kept (the original counts as round 0). The kept actor and the
 original are then evaluated on the benchmark's list (eval seed 7, batch 50) and compared, with the
 benchmark's other methods on the same episodes. With ``--out`` the state after each round is kept
@@ -45,7 +44,6 @@ class DistillConfig:
     policy: str = ''             # the trained actor (.pt with its model card): student and teacher's base
     samples: int = 16            # lookahead graphs per candidate move (16: every outcome of 4 edges)
     min_gain: float = 0.0        # the teacher leaves the base's move only for a gain above this (moves)
-    temperature: float = 0.0     # > 0: soft labels softmax(-cost / temperature) over every move's lookahead cost (moves)
     rounds: int = 3              # DAgger rounds
     demo_episodes: int = 64      # greedy episodes of the current actor labelled per round
     steps: int = 200             # cross-entropy steps after each round, on all rows so far
@@ -64,7 +62,6 @@ HELP = {
     'map': 'shipped map name or map file', 'num_robots': 'team size N', 'horizon': 'T, as in the benchmark',
     'policy': 'trained actor (.pt): the student and the base of the teacher', 'samples': 'lookahead graphs per move',
     'min_gain': "the teacher keeps the base's move unless another gains more than this (moves)",
-    'temperature': "> 0: learn softmax(-cost / temperature) of every move's lookahead cost (moves), not the argmax",
     'rounds': 'DAgger rounds', 'demo_episodes': 'episodes labelled per round', 'steps': 'cross-entropy steps per round',
     'rows': 'rows per step', 'lr': 'actor learning rate', 'val_episodes': 'validation episodes',
     'val_seed': 'validation evaluation seed', 'episodes': 'benchmark-list episodes of the final comparison',
@@ -82,8 +79,6 @@ def parse(argv) -> DistillConfig:
         raise UsageError(f'--lr must be > 0, got {cfg.lr}')
     if not cfg.min_gain >= 0:
         raise UsageError(f'--min-gain must be >= 0, got {cfg.min_gain}')
-    if not cfg.temperature >= 0:
-        raise UsageError(f'--temperature must be >= 0, got {cfg.temperature}')
     return cfg
 
 
@@ -163,7 +158,7 @@ def main(argv=None) -> int:
         tr.np_rng.bit_generator.state = state['np_rng']
         print(f'trial_distill: resuming after round {curve[-1]["round"]} ({rounds_path(cfg)})', file=sys.stderr, flush=True)
     for r in range(curve[-1]['round'] + 1, cfg.rounds + 1):
-        tr.add_demonstrations(teacher, driver=tr.policy(), round_=r, temperature=cfg.temperature)
+        tr.add_demonstrations(teacher, driver=tr.policy(), round_=r)
         tr.cloning_steps(cfg.steps)
         v = val(tr.policy())
         curve.append({'round': r, 'rows': int(len(tr.demo['teacher'])), 'val': v, 'wall_s': time.time() - t0})

@@ -562,17 +562,11 @@ def test_lookahead_without_its_stage_policy_is_left_for_later_not_a_crash(tmp_pa
     assert r.returncode == 1 and 'no results' in r.stderr and 'Traceback' not in r.stderr
 
 
-DISTILL_TINY = ['--map', 'simple_case', '--horizon', '20', '--policy', 'policies/simple_case/p05.pt', '--rounds', '2',
-                '--demo-episodes', '8', '--steps', '3', '--val-episodes', '40', '--episodes', '40', '--eval-batch', '20',
-                '--samples', '2']
-
-
 TRIAL_DISTILL_BAD = [
     ([], '--policy must be a trained checkpoint'),
     (['--policy', 'policies/simple_case/p05.pt', '--rounds', '0'], '--rounds must be >= 1'),
     (['--policy', 'policies/simple_case/p05.pt', '--lr', '0'], '--lr must be > 0'),
     (['--policy', 'policies/simple_case/p05.pt', '--min-gain', '-1'], '--min-gain must be >= 0'),
-    (['--policy', 'policies/simple_case/p05.pt', '--temperature', '-0.1'], '--temperature must be >= 0'),
     (['--policy', 'policies/simple_case/p05.pt', '--map', 'no_such_map'], 'no_such_map'),
     (['--policy', 'policies/simple_case/p05.pt', '--map', 'office'], 'trained for map'),
 ]
@@ -583,14 +577,6 @@ def test_trial_distill_bad_flags_one_line(args, needle, tmp_path):
     r = _run_in_process('trial_distill.py', *args, '--out', str(tmp_path / 'rec.json'))
     _check_bench_speed_bad_flag(r, needle)
     assert not os.listdir(tmp_path)
-
-
-def test_trial_distill_with_soft_labels_learns_from_every_moves_cost(tmp_path):
-    out = tmp_path / 'soft.json'
-    r = _run_in_process('trial_distill.py', *DISTILL_TINY, '--temperature', '0.3', '--out', str(out))
-    assert r.returncode == 0, r.stderr[-2000:]
-    rec = json.loads(out.read_text())
-    assert rec['config']['temperature'] == 0.3 and [c['round'] for c in rec['curve']] == [0, 1, 2]
 
 
 def test_trial_distill_keeps_the_best_validated_round_and_saves_it_with_a_card(tmp_path):
@@ -607,6 +593,11 @@ def test_trial_distill_keeps_the_best_validated_round_and_saves_it_with_a_card(t
     assert (tmp_path / 'rec_actor.pt').exists() and card['kept_round'] == rec['kept_round']
     assert rec['command'].startswith('python scripts/trial_distill.py')
     assert rec['paired_difference']['mean'] == pytest.approx(rec['distilled']['mean'] - rec['base']['mean'])
+
+
+DISTILL_TINY = ['--map', 'simple_case', '--horizon', '20', '--policy', 'policies/simple_case/p05.pt', '--rounds', '2',
+                '--demo-episodes', '8', '--steps', '3', '--val-episodes', '40', '--episodes', '40', '--eval-batch', '20',
+                '--samples', '2']
 
 
 @pytest.mark.slow

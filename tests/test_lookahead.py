@@ -217,8 +217,7 @@ def test_lookahead_policy_in_the_evaluator_plans_only_the_running_episodes(simpl
     planned = []
     real = RolloutLookahead.actions
     monkeypatch.setattr(RolloutLookahead, 'actions',
-                        lambda self, k, obs, live, rng, costs=None: planned.append(int(np.sum(live)))
-                        or real(self, k, obs, live, rng, costs))
+                        lambda self, k, obs, live, rng: planned.append(int(np.sum(live))) or real(self, k, obs, live, rng))
     a = evaluate(simple, told, 40, seed=3, batch=20)
     n_told, planned[:] = sum(planned), []
     b = evaluate(simple, blind, 40, seed=3, batch=20)
@@ -237,34 +236,3 @@ def test_lookahead_leaves_the_base_move_only_for_more_than_min_gain():
     assert (cost[moved] < base_cost[moved]).all() and (cost[~moved] == base_cost[~moved]).all()
     with pytest.raises(ValueError, match='min_gain must be >= 0'):
         RolloutLookahead(topo, base, samples=4, min_gain=-0.1)
-
-
-def test_lookahead_costs_are_each_valid_moves_expected_capture_time_and_pick_the_move():
-    """act_with_costs: inf exactly at invalid slots; robot 0's cost of a move = the expected capture
-    time of that move followed by the base (expected_remaining_time from the start); the chosen
-    move of the last robot is one of lowest cost."""
-    from stage_planner.core.env import Knowledge
-    from stage_planner.core.observation import MapStatic
-    from stage_planner.planners.lookahead import LookaheadPolicy
-    topo = load_map('simple_case')
-    base = resolve('baseline:optimistic', topo)
-    pol = LookaheadPolicy(topo, base, samples=16)
-    env = SearchEnv(topo, EnvConfig(batch_size=3, seed=5))
-    obs = env.reset()
-    moves, costs = pol.act_with_costs(obs)
-    assert costs.shape == obs.action_mask.shape
-    assert np.array_equal(np.isfinite(costs), obs.action_mask)
-    last = obs.action_mask.shape[1] - 1
-    picked = costs[np.arange(3), last, moves[:, last]]
-    assert np.all(picked <= costs[:, last].min(axis=1) + 1e-9)
-    # robot 0, episode 0, every valid slot: its own continuation from the start
-    k = Knowledge.from_observation(MapStatic.from_topo(topo), obs)
-    uni, w, start, count = graph_outcomes(k, np.array([0]), 16, np.random.default_rng(0))
-    first = base.act(obs, np.random.default_rng(0), greedy=True)[:1]
-    for a in np.flatnonzero(obs.action_mask[0, 0]):
-        f = np.repeat(first, len(w), axis=0)
-        f[:, 0] = a
-        sim = SearchEnv(topo, EnvConfig(batch_size=len(w), horizon=k.static.T, expected_capture=True))
-        t0 = sim.continue_from(k, np.zeros(len(w), np.int64), uni)
-        exp = float(np.sum(w * expected_remaining_time(sim, t0, f, base, np.random.default_rng(0))))
-        assert costs[0, 0, a] == pytest.approx(exp)

@@ -327,22 +327,3 @@ def test_actor_lr_after_imitation_scales_both_actor_groups_once_the_weight_is_ze
     tr.update(2)
     assert [g['lr'] for g in tr.opt_a.param_groups] == pytest.approx([3e-5, 1e-4])
     assert [g['lr'] for g in tr.opt_c.param_groups] == [1e-3, 1e-3]               # the critic keeps its rates
-
-
-def test_soft_labels_are_a_distribution_over_valid_moves_ordered_by_cost():
-    from stage_planner.learning.train import soft_labels
-    mask = np.array([[[True, True, False, True]]])
-    cost = np.array([[[5.0, 4.0, np.inf, 4.5]]])
-    q = soft_labels(cost, mask, 0.5).numpy()[0, 0]
-    assert q[2] == 0 and abs(q.sum() - 1) < 1e-6 and q[1] > q[3] > q[0]
-    assert np.isclose(q[1] / q[3], np.exp(0.5 / 0.5))
-    assert soft_labels(np.full((1, 1, 4), np.inf), mask, 0.5).sum() == 0      # a row without costs: unused
-
-
-def test_soft_cross_entropy_with_one_hot_labels_is_the_hard_one(simple):
-    tr = Trainer(TrainConfig(), simple)
-    logp = torch.log_softmax(torch.randn(6, 2, 4), -1)
-    teacher = torch.randint(0, 4, (6, 2))
-    hard = tr._imitation_ce(logp, {'teacher': teacher})
-    soft = tr._imitation_ce(logp, {'teacher': teacher, 'teacher_q': torch.nn.functional.one_hot(teacher, 4).float()})
-    assert torch.allclose(hard, soft)

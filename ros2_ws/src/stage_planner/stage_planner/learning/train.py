@@ -62,17 +62,6 @@ def binary_entropy_bits(p: np.ndarray) -> np.ndarray:
     return -(p * np.log2(p) + (1 - p) * np.log2(1 - p))
 
 
-def soft_labels(cost: np.ndarray, mask: np.ndarray, temperature: float) -> torch.Tensor:
-    """``[B, N, A]`` softmax(-cost / temperature) over the valid slots of ``mask [B, N, A]`` (0 at
-    the others); ``cost`` in moves, finite at every valid slot."""
-    c = np.where(mask, cost, np.inf)
-    with np.errstate(invalid='ignore', divide='ignore'):    # rows without a finite cost: unused, 0
-        z = np.where(mask, -(c - c.min(-1, keepdims=True)) / temperature, -np.inf)
-        e = np.exp(z)
-        q = np.nan_to_num(e / e.sum(-1, keepdims=True))
-    return torch.from_numpy(q.astype(np.float32))
-
-
 # --------------------------------------------------------------------------- actor loss
 def actor_loss(logp: torch.Tensor, actions: torch.Tensor, adv: torch.Tensor, beta: float,
                weight: Optional[torch.Tensor] = None) -> torch.Tensor:
@@ -138,27 +127,20 @@ class Trainer:
 
     # ---- rollout --------------------------------------------------------
     @torch.no_grad()
-    def demonstrations(self, teacher, driver=None, round_: int = 0, temperature: float = 0.0) -> Dict[str, torch.Tensor]:
+    def demonstrations(self, teacher, driver=None, round_: int = 0) -> Dict[str, torch.Tensor]:
         """Rows ``[R, ...]`` of the states of ``imitation_demo_episodes`` greedy episodes (real
         captures) driven by ``driver`` (default: the teacher itself; DAgger round ``round_``: the
         actor), each labelled by the teacher: the actor's input tensors plus ``teacher [R, N]``, the
-        teacher's action slots. ``temperature > 0`` (a teacher with ``act_with_costs``, the
-        lookahead): also ``teacher_q [R, N, A]`` = softmax(-cost / temperature) over each robot's
-        valid moves, cost = the teacher's expected capture time of the move (soft labels)."""
+        teacher's action slots."""
         cfg = self.cfg
         env = SearchEnv(self.topo, EnvConfig(batch_size=self._share(cfg.imitation_demo_episodes),
                                              seed=self.seed + 3 + 1000 * round_))
         obs, rows = env.reset(), []
         while not env.done.all():
             live = torch.from_numpy(np.flatnonzero(~env.done))
-            if temperature > 0:
-                a, cost = teacher.act_with_costs(obs, live=~env.done)
-            else:
-                a = act_live(teacher, obs, None, True, ~env.done)
+            a = act_live(teacher, obs, None, True, ~env.done)
             ot = obs_tensors(self._view(obs), cfg.team_distance)
             ot['teacher'] = torch.from_numpy(a)
-            if temperature > 0:
-                ot['teacher_q'] = soft_labels(cost, obs.action_mask, temperature)
             rows.append({k: v[live] for k, v in ot.items()})
             obs, _, _, _ = env.step(a if driver is None else driver.act(obs, self.np_rng, greedy=True))
         return {k: torch.cat([r[k] for r in rows]) for k in rows[0]}
@@ -398,9 +380,9 @@ class Trainer:
             self.anchor = copy.deepcopy(self.actor).requires_grad_(False)
         return ce
 
-    def add_demonstrations(self, teacher, driver=None, round_: int = 0, temperature: float = 0.0) -> None:
+    def add_demonstrations(self, teacher, driver=None, round_: int = 0) -> None:
         """Add the rows of :meth:`demonstrations` to the demonstration set (DAgger)."""
-        new = self.demonstrations(teacher, driver=driver, round_=round_, temperature=temperature)
+        new = self.demonstrations(teacher, driver=driver, round_=round_)
         self.demo = new if self.demo is None else {k: torch.cat([self.demo[k], new[k]]) for k in self.demo}
 
     def cloning_steps(self, steps: int) -> Optional[float]:
@@ -422,11 +404,7 @@ class Trainer:
         return torch.log_softmax(self.actor(*actor_args(mb)), -1), mb
 
     def _imitation_ce(self, logp: torch.Tensor, f) -> torch.Tensor:
-        """Mean cross-entropy of the teacher's actions under ``logp [R, N, A]`` (``imitation``), or
-        of its soft labels ``teacher_q`` when the rows have them."""
-        if 'teacher_q' in f:
-            q = f['teacher_q']
-            return -torch.where(q > 0, q * logp, torch.zeros_like(logp)).sum(-1).mean()
+        """Mean cross-entropy of the teacher's actions under ``logp [R, N, A]`` (``imitation``)."""
         return -logp.gather(-1, f['teacher'].unsqueeze(-1)).mean()
 
     def _demo_ce(self, f=None):

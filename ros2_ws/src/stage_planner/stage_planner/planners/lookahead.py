@@ -92,15 +92,10 @@ class RolloutLookahead:
         self.topo, self.base, self.samples, self.min_gain = topo, base, samples, float(min_gain)
         self.name = f'lookahead[{getattr(base, "name", "base")}, {samples}]'
 
-    def actions(self, knowledge: Knowledge, obs: Obs, live: np.ndarray, rng: np.random.Generator,
-                costs: np.ndarray = None) -> np.ndarray:
+    def actions(self, knowledge: Knowledge, obs: Obs, live: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """``[B, N]`` moves for the team states ``knowledge`` (``obs`` = its observation) at the
-        episodes where ``live [B]``; elsewhere the base policy's moves. ``costs [B, N, A]`` (optional,
-        written in place): the expected capture time of every valid move of robot i given the moves
-        chosen for robots before it (inf at invalid slots and at episodes not planned)."""
+        episodes where ``live [B]``; elsewhere the base policy's moves."""
         chosen = self.base.act(obs, rng, greedy=True)
-        if costs is not None:
-            costs[...] = np.inf
         live = np.flatnonzero(live)
         if not len(live):
             return chosen
@@ -130,8 +125,6 @@ class RolloutLookahead:
             if best_cost is not None:
                 rows, cand = np.concatenate([rows, live]), np.concatenate([cand, chosen[live, i]])
                 cost = np.concatenate([cost, best_cost])
-            if costs is not None:
-                costs[rows, i, cand] = cost
             base_cost = np.zeros(knowledge.B)       # of the base's move (valid, so scored, in every episode)
             is_base = cand == chosen[rows, i]
             base_cost[rows[is_base]] = cost[is_base]
@@ -166,16 +159,9 @@ class LookaheadPolicy:
             live: np.ndarray = None) -> np.ndarray:
         """``[B, N]`` team moves; ``live [B]`` (default: every episode with time and target mass
         left) the episodes to plan for, the others get the base policy's moves."""
-        return self.act_with_costs(obs, live)[0]
-
-    def act_with_costs(self, obs: Obs, live: np.ndarray = None) -> Tuple[np.ndarray, np.ndarray]:
-        """``(moves [B, N], costs [B, N, A])``: :meth:`act` and the expected capture time of every
-        valid move of each robot (:meth:`RolloutLookahead.actions`), e.g. for soft distillation labels."""
         k = Knowledge.from_observation(self.static, obs)
         running = (obs.t < self.static.T) & (obs.belief.sum(axis=1) > 0)
         live = running if live is None else running & np.asarray(live, bool)
         digest = np.frombuffer(hashlib.sha256(b''.join(np.ascontiguousarray(a).tobytes() for a in
                                                        (obs.t, obs.positions, obs.status))).digest()[:8], np.uint64)
-        costs = np.full(obs.action_mask.shape, np.inf)
-        moves = self.la.actions(k, obs, live, np.random.default_rng([self.seed, int(digest[0])]), costs)
-        return moves, costs
+        return self.la.actions(k, obs, live, np.random.default_rng([self.seed, int(digest[0])]))
