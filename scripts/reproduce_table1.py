@@ -57,7 +57,12 @@ def run_one(variant: str, p: float, seed: int, args) -> dict:
     return {'variant': variant, 'p': p, 'seed': seed, 'mean_capture_time': ev.mean_capture_time,
             'ci95': ev.ci95, 'episodes': ev.episodes, 'updates_run': res['updates_run'],
             'episodes_trained': res['trainer'].episodes_done, 'train_wall_s': res['wall_time'],
-            'command': ' '.join(['python'] + sys.argv)}
+            'command': ' '.join(['python'] + sys.argv), 'machine': _machine_of_run(args)}
+
+
+def _machine_of_run(args) -> str:
+    from stage_planner.core import machine
+    return f'{os.cpu_count()} CPUs, {machine.cpu_model()}' + (f'; {args.machine_note}' if args.machine_note else '')
 
 
 def exact_optima() -> dict:
@@ -82,6 +87,15 @@ def _machine_line(md: str, default: str) -> str:
     keeps the machine the runs were trained on."""
     with open(md, encoding='utf-8') as f:
         return next((line.rstrip('\n') for line in f if line.startswith('Machine: ')), default)
+
+
+def _machines_of_runs(runs: list) -> list:
+    """A line naming the machine of each run, when the runs record it and there is more than one."""
+    from collections import Counter
+    seen = Counter(r.get('machine', 'not recorded (trained before runs recorded their machine)') for r in runs)
+    if len(seen) < 2:
+        return []
+    return ['Runs by machine: ' + '; '.join(f'{m}: {k}' for m, k in sorted(seen.items())) + '.', '']
 
 
 def write_table(runs: list, opt: dict, args, wall: float) -> None:
@@ -109,6 +123,7 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
             + (f'; {args.machine_note}' if args.machine_note else '') + '.')
     lines = [f'# {args.title} (mean capture time, lower is better)', '',
              here if wall > 0 or not os.path.isfile(args.md) else _machine_line(args.md, here), '',
+             *_machines_of_runs(runs),
              'Command(s): ' + ', '.join(f'`{c}`' for c in sorted({r.get('command', '') for r in runs} or {''})), '',
              f'Protocol (ours, reduced): {nseeds} training seed(s) per cell, training config '
              f'`{os.path.relpath(args.config, REPO)}`' + (f' with updates={args.updates}' if args.updates else '')

@@ -274,6 +274,12 @@ def test_table1_counts_seeds_within_two_percent_of_the_optimum(tmp_path):
          'updates_run': 3, 'episodes_trained': 8, 'train_wall_s': 1.0, 'command': 'x'}))
     t1.write_table([], opt, args, 0.0)
     assert '1-2 training seed(s) per cell' in md.read_text()    # cells with unequal seed counts
+    assert 'Runs by machine' not in md.read_text()
+    rec = json.loads((work / 'none_p05_s0.json').read_text())
+    (work / 'none_p05_s0.json').write_text(json.dumps({**rec, 'machine': '2 CPUs, AMD EPYC; quiet'}))
+    t1.write_table([], opt, args, 0.0)
+    assert 'Runs by machine: 2 CPUs, AMD EPYC; quiet: 1; not recorded (trained before runs recorded their machine): 2.' \
+        in md.read_text()
 
 
 @pytest.mark.parametrize('argv, words', [(['--variants', 'none,bogus'], 'bogus'),
