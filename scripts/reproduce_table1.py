@@ -57,12 +57,15 @@ def run_one(variant: str, p: float, seed: int, args) -> dict:
     return {'variant': variant, 'p': p, 'seed': seed, 'mean_capture_time': ev.mean_capture_time,
             'ci95': ev.ci95, 'episodes': ev.episodes, 'updates_run': res['updates_run'],
             'episodes_trained': res['trainer'].episodes_done, 'train_wall_s': res['wall_time'],
-            'command': ' '.join(['python'] + sys.argv), 'machine': _machine_of_run(args)}
+            'command': ' '.join(['python'] + sys.argv), 'machine': _machine(args)}
 
 
-def _machine_of_run(args) -> str:
+def _machine(args, detail: bool = False) -> str:
+    """This machine and ``--machine-note``; ``detail``: with the platform and threads (the table's line)."""
     from stage_planner.core import machine
-    return f'{os.cpu_count()} CPUs, {machine.cpu_model()}' + (f'; {args.machine_note}' if args.machine_note else '')
+    return (f'{os.cpu_count()} CPUs, {machine.cpu_model()}'
+            + (f', {platform.platform()}; torch threads 1 per run' if detail else '')
+            + (f'; {args.machine_note}' if args.machine_note else ''))
 
 
 def exact_optima() -> dict:
@@ -100,7 +103,6 @@ def _machines_of_runs(runs: list) -> list:
 
 def write_table(runs: list, opt: dict, args, wall: float) -> None:
     import numpy as np
-    from stage_planner.core import machine
     runs = all_runs(args.work)
     agg = {}
     for r in runs:
@@ -119,8 +121,7 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
                 w.writerow([v, p, f'{np.mean(ms):.3f}' if ms else '', f'{np.std(ms):.3f}' if len(ms) > 1 else '',
                             len(ms), args.episodes, PAPER[v][j], f'{opt[p]:.3f}',
                             f'{np.mean([r["train_wall_s"] for r in rs]):.0f}' if rs else ''])
-    here = (f'Machine: {os.cpu_count()} CPUs, {machine.cpu_model()}, {platform.platform()}; torch threads 1 per run'
-            + (f'; {args.machine_note}' if args.machine_note else '') + '.')
+    here = f'Machine: {_machine(args, detail=True)}.'
     lines = [f'# {args.title} (mean capture time, lower is better)', '',
              here if wall > 0 or not os.path.isfile(args.md) else _machine_line(args.md, here), '',
              *_machines_of_runs(runs),
