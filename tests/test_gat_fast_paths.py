@@ -51,6 +51,21 @@ def test_edge_index_lists_every_edge_in_csr_order():
         assert ei.col_t.tolist() == [x[1] for x in tr] and ei.perm_t.tolist() == [x[2] for x in tr]
 
 
+@pytest.mark.parametrize('G,H,loops', [(1, 2, True), (3, 1, False)])
+def test_edge_index_of_repeated_graphs_equals_the_direct_build(G, H, loops):
+    # a batch of few distinct graphs (as G_t batches are) is indexed per distinct graph and assembled
+    n = 40
+    distinct = _rand_adj(5, n, 0.1, 7, self_loops=False)
+    distinct[2, 3] = False                                   # a node without in-edges
+    pick = torch.randint(0, 5, (120,), generator=torch.Generator().manual_seed(1))
+    adj = distinct[pick]
+    assert adj.shape[0] * n >= gat._DEDUP_MIN_ROWS           # the de-duplicating path
+    got, want = gat.edge_index(adj, G, H, loops), gat._index_graphs(adj, G, H, loops)
+    for field in ('crow', 'col', 'row', 'crow_t', 'col_t', 'perm_t'):
+        assert torch.equal(getattr(got, field), getattr(want, field)), field
+    assert (got.rows, got.cols, got.graphs, got.n, got.H) == (want.rows, want.cols, want.graphs, want.n, want.H)
+
+
 @pytest.mark.parametrize('tiled', [False, True])
 @pytest.mark.parametrize('heads,concat', [(1, True), (2, True), (3, False)])
 def test_edge_path_equals_dense_forward_and_backward(tiled, heads, concat):
@@ -222,6 +237,19 @@ def test_cached_edge_index_reuses_only_unchanged_adjacencies():
         e3 = gat.cached_edge_index(other, 2, 2, True)
         assert gat.cached_edge_index(other, 2, 2, True) is e3
     assert gat.cached_edge_index(other, 2, 2, True) is not e3             # inference tensors stay in inference
+
+
+def test_cached_rows_reuses_only_equal_queries():
+    adj = _rand_adj(4, 9, 0.3, 22)
+    ei = gat.edge_index(adj, 1, 2, True)
+    nodes = torch.tensor([0, 5, 11, 30])
+    t1 = gat.cached_rows(gat.tree_index, ei, nodes)
+    assert gat.cached_rows(gat.tree_index, ei, nodes.clone()) is t1           # equal nodes, same index
+    assert gat.cached_rows(gat.tree_index, ei, torch.tensor([0, 5, 11, 31])) is not t1
+    assert gat.cached_rows(gat.row_index, ei, nodes) is not t1                # other function
+    assert gat.cached_rows(gat.tree_index, gat.edge_index(adj, 1, 2, True), nodes) is not t1   # other index
+    want = gat.tree_index(ei, nodes)
+    assert all(torch.equal(a, b) for a, b in zip(t1[::3], want[::3]))
 
 
 def test_learned_policy_runs_each_distinct_state_once_with_the_same_logits():

@@ -35,7 +35,7 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-from stage_planner.learning.gat import GATLayer, cached_edge_index, row_index, tree_index
+from stage_planner.learning.gat import GATLayer, cached_edge_index, cached_rows, row_index, tree_index
 
 
 class _ELU(torch.autograd.Function):
@@ -127,7 +127,7 @@ class _GATStack(nn.Module):
         if nodes is None:
             return h
         flat = h.reshape(B * n, -1)
-        out = self.layers[-1].attend(flat.unsqueeze(0), row_index(edges, nodes, B // edges.graphs))[0]
+        out = self.layers[-1].attend(flat.unsqueeze(0), cached_rows(row_index, edges, nodes, B // edges.graphs))[0]
         return flat.index_select(0, nodes) + elu(out)
 
     def _edges(self, B: int, adj: torch.Tensor, self_loops: bool, tiled: bool):
@@ -146,9 +146,9 @@ class _GATStack(nn.Module):
         edges = self._edges(B, adj, self_loops, tiled)
         copies = B // edges.graphs
         if L == 1:
-            ri = row_index(edges, nodes, copies)
+            ri = cached_rows(row_index, edges, nodes, copies)
             return {'nodes': nodes, 'row': ri, 'reads': ri.inputs}
-        tree = tree_index(edges, nodes, copies) if self_loops else None
+        tree = cached_rows(tree_index, edges, nodes, copies) if self_loops else None
         if tree is None or tree[0].numel() >= 0.75 * B * n:
             return None
         sources, first, second, own = tree

@@ -38,6 +38,7 @@ import warnings
 import weakref
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 import torch.nn.functional as F
@@ -109,9 +110,63 @@ def edge_index(adj: torch.Tensor, G: int = 1, H: int = 1, self_loops: bool = Fal
     """:class:`EdgeIndex` of ``adj [B_a, n, n]`` (plus every node's self loop if ``self_loops``) for
     ``G`` graphs per adjacency and ``H`` heads.
 
-    Built from the union of the B_a adjacencies (usually the map's edges): each adjacency is a mask
-    over the union's edges, so only ``[B_a, E_union]`` arrays and prefix sums are needed, no sort.
+    A batch of revealed graphs G_t holds few distinct graphs (they differ in the statuses of a few
+    vulnerable edges only), so each distinct adjacency is indexed once (:func:`_index_graphs`) and
+    the batch's index is assembled from those by offsets (:func:`_repeat_graphs`).
     """
+    with torch.no_grad():
+        Ba, n = adj.shape[0], adj.shape[-1]
+        if Ba * n < _DEDUP_MIN_ROWS:
+            return _index_graphs(adj, G, H, self_loops)
+        rep, inv = _distinct_graphs(adj)
+        if rep.numel() == Ba:
+            return _index_graphs(adj, G, H, self_loops)
+        return _repeat_graphs(_index_graphs(adj.index_select(0, rep), 1, H, self_loops),
+                              inv.repeat_interleave(G), n, H)
+
+
+_DEDUP_MIN_ROWS = 2048   # below this many (graph, node) rows a direct build is cheaper than finding the distinct graphs
+
+
+def _distinct_graphs(adj: torch.Tensor):
+    """``(rep [U], inv [B_a])``: one batch index per distinct adjacency of ``adj [B_a, n, n]`` and the
+    distinct graph of every adjacency (``adj[b] == adj[rep[inv[b]]]``)."""
+    bits = np.packbits(adj.bool().reshape(adj.shape[0], -1).numpy(), axis=1)
+    rows = bits.view(np.dtype((np.void, bits.shape[1])))    # one opaque key per graph: a 1-d unique is a plain sort
+    _, rep, inv = np.unique(rows, return_index=True, return_inverse=True)
+    return torch.from_numpy(rep), torch.from_numpy(inv.reshape(-1)).to(IDX)
+
+
+def _repeat_graphs(one: EdgeIndex, seq: torch.Tensor, n: int, H: int) -> EdgeIndex:
+    """The full index of graphs ``seq [K]`` (graph j is graph ``seq[j]`` of ``one``, a full index of U
+    graphs of n nodes, one copy each): graph j's entries are its source graph's, rows and columns
+    moved by ``(j - seq[j]) n H``; in both CSR orders a graph's entries are one contiguous run."""
+    K, nH = seq.numel(), n * H
+    U = one.graphs
+    first = one.crow[::nH]                                   # [U + 1] first entry of each graph
+    count = first[1:] - first[:-1]
+    P = int(count.index_select(0, seq).sum())
+    if max(K * nH, P) >= 2 ** 31:
+        raise ValueError(f'edge_index: {K} graphs of {n} nodes x {H} heads overflow int32 indices')
+    crow_g, graph, entry = _gather_rows(count.index_select(0, seq), first[:-1].index_select(0, seq))
+    move = ((torch.arange(K, dtype=IDX) - seq) * nH).index_select(0, graph)
+    perm_move = (crow_g[:-1] - first[:-1].index_select(0, seq)).index_select(0, graph)
+
+    def crow_of(c):
+        rows = (c[1:] - c[:-1]).view(U, nH).index_select(0, seq).reshape(-1)
+        out = torch.zeros(K * nH + 1, dtype=IDX)
+        torch.cumsum(rows, 0, dtype=IDX, out=out[1:])
+        return out
+    return EdgeIndex(H=H, rows=K * nH, cols=K * nH, crow=crow_of(one.crow), col=one.col.index_select(0, entry) + move,
+                     row=one.row.index_select(0, entry) + move, crow_t=crow_of(one.crow_t),
+                     col_t=one.col_t.index_select(0, entry) + move,
+                     perm_t=one.perm_t.index_select(0, entry) + perm_move, graphs=K, n=n)
+
+
+def _index_graphs(adj: torch.Tensor, G: int, H: int, self_loops: bool) -> EdgeIndex:
+    """:func:`edge_index` of every adjacency as given. Built from the union of the B_a adjacencies
+    (usually the map's edges): each adjacency is a mask over the union's edges, so only
+    ``[B_a, E_union]`` arrays and prefix sums are needed, no sort."""
     with torch.no_grad():
         a = adj.bool()
         Ba, n, _ = a.shape
@@ -226,10 +281,32 @@ def tree_index(ei: EdgeIndex, nodes: torch.Tensor, copies: int = 1):
     return sources, first, second, own
 
 
-_CACHE: list = []   # [(meta, built under inference_mode, weakref to adj, adj._version, copy of adj, EdgeIndex)]
-_CACHE_SIZE = 6
+class _Recent:
+    """The last ``size`` (key, value) pairs, the most recently used first (thread safe)."""
+
+    MISS = object()
+
+    def __init__(self, size: int):
+        self.size, self.items, self.lock = size, [], threading.Lock()
+
+    def find(self, match):
+        """The value of the first key with ``match(key)`` (moved to the front), else ``MISS``."""
+        with self.lock:
+            for i, (key, value) in enumerate(self.items):
+                if match(key):
+                    self.items.insert(0, self.items.pop(i))
+                    return value
+        return self.MISS
+
+    def put(self, key, value) -> None:
+        with self.lock:
+            self.items.insert(0, (key, value))
+            del self.items[self.size:]
+
+
+_EDGES = _Recent(6)     # keys: (meta, built under inference_mode, weakref to adj, adj._version, copy of adj)
+_ROWS = _Recent(6)      # keys: (function, EdgeIndex, copies, built under inference_mode, copy of nodes)
 _COMPARE_MAX = 1 << 22     # compare contents (not only identity) of adjacencies up to this many entries
-_CACHE_LOCK = threading.Lock()
 
 
 def cached_edge_index(adj: torch.Tensor, G: int, H: int, self_loops: bool) -> EdgeIndex:
@@ -242,20 +319,36 @@ def cached_edge_index(adj: torch.Tensor, G: int, H: int, self_loops: bool) -> Ed
     meta = (tuple(adj.shape), adj.dtype, G, H, self_loops)
     tracked = not adj.is_inference()
     small = adj.numel() <= _COMPARE_MAX
-    with _CACHE_LOCK:
-        for i, (m, built_inference, ref, version, copy, ei) in enumerate(_CACHE):
-            if m != meta or (built_inference and not inference):
-                continue
-            same = tracked and ref() is adj and version == adj._version
-            if same or (small and copy is not None and torch.equal(copy, adj)):
-                _CACHE.insert(0, _CACHE.pop(i))
-                return ei
-    ei = edge_index(adj, G, H, self_loops)
-    with _CACHE_LOCK:
-        _CACHE.insert(0, (meta, inference, weakref.ref(adj), adj._version if tracked else None,
-                          adj.detach().clone() if small else None, ei))
-        del _CACHE[_CACHE_SIZE:]
+
+    def match(key):
+        m, built_inference, ref, version, copy = key
+        if m != meta or (built_inference and not inference):
+            return False
+        return (tracked and ref() is adj and version == adj._version) or \
+            (small and copy is not None and torch.equal(copy, adj))
+    ei = _EDGES.find(match)
+    if ei is _Recent.MISS:
+        ei = edge_index(adj, G, H, self_loops)
+        _EDGES.put((meta, inference, weakref.ref(adj), adj._version if tracked else None,
+                    adj.detach().clone() if small else None), ei)
     return ei
+
+
+def cached_rows(fn, ei: EdgeIndex, nodes: torch.Tensor, copies: int = 1):
+    """``fn(ei, nodes, copies)`` for ``fn`` :func:`row_index` or :func:`tree_index`, remembered for
+    the last few calls (the critic, its target and the counterfactual baseline read the same nodes
+    of one batch); inference-mode results are only reused there, as in :func:`cached_edge_index`."""
+    inference = torch.is_inference_mode_enabled()
+
+    def match(key):
+        f, e, c, built_inference, known = key
+        return f is fn and e is ei and c == copies and not (built_inference and not inference) \
+            and known.shape == nodes.shape and torch.equal(known, nodes)
+    out = _ROWS.find(match)
+    if out is _Recent.MISS:
+        out = fn(ei, nodes, copies)
+        _ROWS.put((fn, ei, copies, inference, nodes.detach().clone()), out)
+    return out
 
 
 def _csr(crow: torch.Tensor, col: torch.Tensor, values: torch.Tensor, R: int, cols: int | None = None) -> torch.Tensor:
