@@ -5,8 +5,8 @@
 For every learned result of the benchmark (``<out>/benchmarks_raw``; as in its report, only policies
 trained with the benchmark's training config) the committed policy is evaluated by the one
 evaluator (the one ``stage-eval`` runs) on episodes drawn with ``--fresh-seed`` instead of the
-benchmark's ``--eval-seed`` (same batch size), and compared with its row of benchmarks.md
-(episodes pooled over training seeds, 95 % CI).
+benchmark's ``--eval-seed`` (same batch size): each row of benchmarks.md (the seeds together) and each
+policy against its own benchmark-list mean, by the 95 % CI of the difference of the two lists' means.
 Writes ``<out>/benchmarks_fresh.md`` and ``.json``; a policy already evaluated with the same seed,
 episode count and checkpoint is not evaluated again.
 """
@@ -64,7 +64,7 @@ def fresh_eval(cfg: FreshConfig, row: dict, done: dict, method: str = '') -> dic
     key = fresh_key(row, method)
     want = {'seed': seed, 'episodes': episodes, 'batch': batch,
             'sha': None if method else rb.file_sha256(os.path.join(REPO, row['policy']))[:16]}
-    if key in done and all(done[key].get(k) == v for k, v in want.items()):
+    if key in done and all(done[key].get(k) == v for k, v in want.items()) and 'capture_times' in done[key]:
         return done[key]
     topo = rb.topo_for(row['map_arg'], row['team_size'], row['horizon'])
     if method:
@@ -75,7 +75,8 @@ def fresh_eval(cfg: FreshConfig, row: dict, done: dict, method: str = '') -> dic
         policy, who = load_policy(os.path.join(REPO, row['policy']), topo), ['--policy', row['policy']]
     t0 = time.time()
     res = evaluate(topo, policy, episodes, seed, batch)
-    return {**want, **eval_record(res, rb.row_map_args(row), who, seed, batch), 'eval_s': time.time() - t0}
+    return {**want, **eval_record(res, rb.row_map_args(row), who, seed, batch), 'eval_s': time.time() - t0,
+            'capture_times': res.capture_times.tolist()}
 
 
 def fresh_key(row: dict, method: str = '') -> str:
@@ -85,38 +86,60 @@ def fresh_key(row: dict, method: str = '') -> str:
 def report(cfg: FreshConfig, rows: list, planners: dict, fresh: dict, command: str) -> str:
     """``rows``: the learned results; ``planners``: the benchmark's REFERENCE row per (map, N)."""
     from stage_planner.core.machine import describe
-    from stage_planner.core.stats import mean_ci95
+    from stage_planner.core.stats import mean_ci95, runs_ci95
     pooled = {(r['map'], r['team_size'], r['method']): r for r in rb.aggregate(rows)}
+    groups: dict = {}
+    for r in sorted(rows, key=lambda r: (r['map'], r['team_size'], r['method'], r['seed'])):
+        groups.setdefault((r['map'], r['team_size'], r['method']), []).append(r)
     lines = ['# Benchmark policies on a fresh episode list', '',
              f'Command: `{command}`; machine: {describe()}, torch 1 thread. Every learned policy of '
              f'[benchmarks.md](benchmarks.md) (the committed checkpoint, sha256 prefix in the JSON) on '
              f'{cfg.fresh_episodes} episodes drawn with seed {cfg.fresh_seed} (the benchmark: seed '
-             f'{cfg.bench.eval_seed}), by the same evaluator; "row" is its benchmarks.md entry (episodes '
-             f'pooled over training seeds, 95 % CI). Inside: the fresh mean lies in the row\'s CI; both lists are '
-             f'samples, so the next column asks the fairer question, whether the difference lies inside '
-             f'the 95 % CI of a difference of two independent means (sqrt(ci_row^2 + ci_fresh^2)). The '
-             f'{REFERENCE} planner is run on the fresh list too: "- {REFERENCE}" is the policy\'s mean minus '
-             f'the planner\'s on each list, which stays put if only the list got harder or easier.', '',
-             f'| map | N | method | seed | benchmark list (this policy) | row | fresh list | inside the row\'s CI '
-             f'| difference inside its CI | - {REFERENCE}: benchmark list | - {REFERENCE}: fresh list |',
-             '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
-    inside = inside_diff = 0
-    for r in sorted(rows, key=lambda r: (r['map'], r['team_size'], r['method'], r['seed'])):
-        f, p = fresh[fresh_key(r)], pooled[(r['map'], r['team_size'], r['method'])]
-        gap = abs(f['mean_capture_time'] - p['mean_capture_time'])
-        ok, ok_diff = gap <= p['ci95'], gap <= float(np.hypot(p['ci95'], f['ci95']))
-        inside, inside_diff = inside + ok, inside_diff + ok_diff
-        _, ci_own = mean_ci95(np.asarray(r['capture_times'], float))
-        ref, ref_f = planners.get((r['map'], r['team_size'])), fresh.get(fresh_key(r, REFERENCE))
-        d_bench = f'{r["mean_capture_time"] - ref["mean_capture_time"]:+.2f}' if ref else 'not run'
-        d_fresh = f'{f["mean_capture_time"] - ref_f["mean_capture_time"]:+.2f}' if ref_f else 'not run'
-        lines.append(f'| {r["map"]} | {r["team_size"]} | {r["method"]} | {r["seed"]} | '
-                     f'{r["mean_capture_time"]:.2f} +- {ci_own:.2f} | {p["mean_capture_time"]:.2f} +- {p["ci95"]:.2f} '
-                     f'({p["seeds"]} seed(s)) | {f["mean_capture_time"]:.2f} +- {f["ci95"]:.2f} | '
-                     f'{"yes" if ok else "**no**"} | {"yes" if ok_diff else "**no**"} | {d_bench} | {d_fresh} |')
-    lines += ['', f'{inside} of {len(rows)} policies inside their row\'s CI, {inside_diff} of {len(rows)} with the '
-              'difference inside its CI. Each fresh number is reproduced by '
-              'the `command` stored with it in benchmarks_fresh.json.', '']
+             f'{cfg.bench.eval_seed}, {rows[0]["episodes"]} episodes), by the same evaluator. Both lists are '
+             'samples of the same episode distribution, so a policy reproduces a number when the difference '
+             'between its two means lies inside the 95 % CI of that difference (sqrt(ci_1^2 + ci_2^2), the '
+             'lists being independent). The same checkpoints run on both lists, so these CIs have the '
+             'episode term only (no spread between training seeds, `runs_ci95(seed_term=False)`).', '',
+             '## Rows: the seeds of a benchmark row together', '',
+             '"row" is the benchmarks.md entry (its CI adds the spread between the seeds); "same policies" '
+             'is that mean with the episode-only CI.', '',
+             '| map | N | method | seeds | row | same policies, benchmark list | same policies, fresh list '
+             '| fresh - benchmark | reproduced | fresh mean inside the row\'s CI |',
+             '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+    n_rep = n_in = 0
+    for key, rs in groups.items():
+        p = pooled[key]
+        b_mean, b_ci = runs_ci95([r['capture_times'] for r in rs], seed_term=False)
+        f_mean, f_ci = runs_ci95([fresh[fresh_key(r)]['capture_times'] for r in rs], seed_term=False)
+        d, d_ci = f_mean - b_mean, float(np.hypot(b_ci, f_ci))
+        rep, inside = abs(d) <= d_ci, abs(f_mean - p['mean_capture_time']) <= p['ci95']
+        n_rep, n_in = n_rep + rep, n_in + inside
+        lines.append(f'| {key[0]} | {key[1]} | {key[2]} | {len(rs)} | {p["mean_capture_time"]:.2f} +- {p["ci95"]:.2f} '
+                     f'| {b_mean:.2f} +- {b_ci:.2f} | {f_mean:.2f} +- {f_ci:.2f} | {d:+.2f} +- {d_ci:.2f} '
+                     f'| {"yes" if rep else "**no**"} | {"yes" if inside else "no"} |')
+    lines += ['', f'{n_rep} of {len(groups)} rows reproduced (difference inside its CI); {n_in} of {len(groups)} '
+              'fresh means inside the row\'s own CI.', '',
+              '## Each policy', '',
+              f'The {REFERENCE} planner is run on the fresh list too: "- {REFERENCE}" is the policy\'s mean minus '
+              f'the planner\'s on each list, which stays put if only the list got harder or easier.', '',
+              f'| map | N | method | seed | benchmark list | fresh list | fresh - benchmark | reproduced '
+              f'| - {REFERENCE}: benchmark list | - {REFERENCE}: fresh list |',
+              '| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |']
+    n_pol = 0
+    for key, rs in groups.items():
+        for r in rs:
+            f = fresh[fresh_key(r)]
+            _, ci_own = mean_ci95(np.asarray(r['capture_times'], float))
+            d, d_ci = f['mean_capture_time'] - r['mean_capture_time'], float(np.hypot(ci_own, f['ci95']))
+            n_pol += abs(d) <= d_ci
+            ref, ref_f = planners.get(key[:2]), fresh.get(fresh_key(r, REFERENCE))
+            d_bench = f'{r["mean_capture_time"] - ref["mean_capture_time"]:+.2f}' if ref else 'not run'
+            d_fresh = f'{f["mean_capture_time"] - ref_f["mean_capture_time"]:+.2f}' if ref_f else 'not run'
+            lines.append(f'| {r["map"]} | {r["team_size"]} | {r["method"]} | {r["seed"]} | '
+                         f'{r["mean_capture_time"]:.2f} +- {ci_own:.2f} | {f["mean_capture_time"]:.2f} +- {f["ci95"]:.2f} | '
+                         f'{d:+.2f} +- {d_ci:.2f} | {"yes" if abs(d) <= d_ci else "**no**"} | {d_bench} | {d_fresh} |')
+    lines += ['', f'{n_pol} of {len(rows)} policies reproduce their own benchmark-list mean. Each fresh number is '
+              'reproduced by the `command` stored with it in benchmarks_fresh.json.', '']
     return '\n'.join(lines)
 
 

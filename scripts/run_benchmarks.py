@@ -402,15 +402,16 @@ def load_raw(cfg: BenchConfig, stale: Optional[List[str]] = None) -> List[dict]:
 
 
 def aggregate(rows: List[dict]) -> List[dict]:
-    """Pool episodes over seeds per (map, team size, method): mean, 95% CI (normal approx.)."""
-    from stage_planner.core.stats import mean_ci95
+    """Pool episodes over seeds per (map, team size, method): mean, 95% CI (normal approx.; the seeds
+    share the episode list, so the CI counts each episode once and adds the seeds' spread,
+    :func:`stage_planner.core.stats.runs_ci95`)."""
+    from stage_planner.core.stats import runs_ci95
     groups: Dict[tuple, List[dict]] = {}
     for r in rows:
         groups.setdefault((r['map'], r['team_size'], r['method']), []).append(r)
     out = []
     for (m, N, method), rs in sorted(groups.items()):
-        ct = np.concatenate([np.asarray(r['capture_times'], float) for r in rs])
-        mean, half = mean_ci95(ct)
+        mean, half = runs_ci95([r['capture_times'] for r in rs])
         seeds = sorted(r['seed'] for r in rs if r['seed'] is not None)
         out.append({'map': m, 'team_size': N, 'method': method, 'mean_capture_time': mean, 'ci95': half,
                     'capture_rate': float(np.mean([r['capture_rate'] for r in rs])),
@@ -679,8 +680,8 @@ def paired_table(rows: List[dict], maps, sizes, method: str = 'stage') -> List[s
     """``method`` (STAGE by default) minus the MILP and minus the optimistic planner, episode by
     episode on the same episodes (each seed against the planner's run of the same list), mean and 95 %
     CI of the difference: tighter than comparing two unpaired CIs, because the episodes' difficulty
-    cancels."""
-    from stage_planner.core.stats import mean_ci95
+    cancels (seeds pooled as in :func:`aggregate`: each episode counted once, the seeds' spread added)."""
+    from stage_planner.core.stats import runs_ci95
     out = []
     for m in maps:
         for N in sizes:
@@ -692,10 +693,11 @@ def paired_table(rows: List[dict], maps, sizes, method: str = 'stage') -> List[s
                 if not stage or o is None:
                     cells.append('not run')
                     continue
-                d = np.concatenate([np.asarray(s['capture_times'][:len(o['capture_times'])], float)
-                                    - np.asarray(o['capture_times'][:len(s['capture_times'])], float) for s in stage])
-                mean, half = mean_ci95(d)
-                cells.append(f'{mean:+.2f} +- {half:.2f} ({len(d)} pairs)')
+                d = [np.asarray(s['capture_times'][:len(o['capture_times'])], float)
+                     - np.asarray(o['capture_times'][:len(s['capture_times'])], float) for s in stage]
+                mean, half = runs_ci95(d)
+                cells.append(f'{mean:+.2f} +- {half:.2f} ({sum(map(len, d))} pairs, '
+                             f'{max(map(len, d))} episodes)')
             if any(c != 'not run' for c in cells):
                 out.append(f'| {m} | {N} | ' + ' | '.join(cells) + ' |')
     if not out:
@@ -754,8 +756,9 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
         L += ['**REDUCED CONFIGURATION** (not the full 2 maps x team sizes 2-5 x 3 seeds x 1,000 episodes run '
               'with the default training budget): see "Invocations" below for exactly what was run.', '']
     L += ['Mean capture time in moves (uncaptured episodes count T = %d) +- 95%% CI half-width (normal '
-          'approximation, episodes pooled over seeds). Every method sees the same episodes (a prefix of '
-          'the shared list when it ran fewer). Lower is better.' % cfg.horizon, '']
+          'approximation; a learned method\'s seeds are pooled and, as they ran the same episodes, the CI '
+          'counts each episode once and adds the spread between the seeds\' means). Every method sees the '
+          'same episodes (a prefix of the shared list when it ran fewer). Lower is better.' % cfg.horizon, '']
     for m in maps:
         L += [f'## {m}', '', '| N | ' + ' | '.join(LABEL[x] for x in present) + ' |',
               '|---|' + '---|' * len(present)]

@@ -6,6 +6,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from in_process import first_case_fast, load_script, main_in_process
 
@@ -81,9 +82,10 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
     assert sorted(os.path.basename(k) for k in fresh) == ['optimistic:simple_case:n2', 'stage_n2_s0.pt',
                                                           'structure_blind_n2_s0.pt']
     fmd = (out / 'benchmarks_fresh.md').read_text()
-    assert 'of 2 policies inside' in fmd and 'with the difference inside its CI' in fmd and 'not run' not in fmd
+    assert 'of 2 rows reproduced' in fmd and 'of 2 policies reproduce their own' in fmd and 'not run' not in fmd
     for key, ev in fresh.items():
         assert ev['episodes'] == 30 and ev['seed'] == 4242 and '--seed 4242' in ev['command']
+        assert len(ev['capture_times']) == 30 and np.mean(ev['capture_times']) == pytest.approx(ev['mean_capture_time'])
         if key.endswith('.pt'):
             assert f'{ev["mean_capture_time"]:.2f} +- {ev["ci95"]:.2f}' in fmd
             d = ev['mean_capture_time'] - fresh['optimistic:simple_case:n2']['mean_capture_time']
@@ -364,8 +366,11 @@ def test_paired_table_differences_episode_by_episode():
             row('milp', [3.0, 5.0, 7.0, 9.0]), row('optimistic', [5.0, 7.0, 9.0])]      # shorter: a prefix
     (line,) = [ln for ln in rb.paired_table(rows, ['m'], [2]) if ln.startswith('| m |')]
     milp, opt = line.split(' | ')[2:4]
-    assert milp.startswith('+0.50 +- ') and '(8 pairs)' in milp             # seed 0: 0, seed 1: +1 each
-    assert opt.startswith('-1.50 +- ') and '(6 pairs)' in opt
+    assert milp.startswith('+0.50 +- ') and '(8 pairs, 4 episodes)' in milp   # seed 0: 0, seed 1: +1 each
+    assert opt.startswith('-1.50 +- ') and '(6 pairs, 3 episodes)' in opt
+    # the CI counts each episode once (per-episode mean over the seeds: 0.5 on all four) and adds
+    # the seeds' spread (means 0 and 1): 1.96 * sqrt(0 / 4 + var([0, 1]) / 2)
+    assert milp == f'+0.50 +- {1.959963984540054 * np.sqrt(0.5 / 2):.2f} (8 pairs, 4 episodes)'
     assert rb.paired_table([row('milp', [1.0])], ['m'], [2]) == []
 
 
@@ -651,3 +656,27 @@ def test_bench_speed_times_training_updates_with_two_workers():
                                                              'train_simple_case.yaml'), batch=4, workers=2)
     assert r['workers'] == 2 and r['batch'] == 4 and r['updates'] == 1 and r['s_per_update'] > 0
     assert r['env_steps'] > 0
+
+
+def test_fresh_report_reproduces_a_row_only_when_the_lists_agree():
+    cf = _load('check_fresh_seed')
+    rng = np.random.default_rng(3)
+    bench = [rng.integers(1, 30, 400).astype(float) for _ in range(2)]
+
+    def rows_and_fresh(shift):
+        rows, fresh = [], {}
+        for seed, ct in enumerate(bench):
+            pol = f'policies/m/stage_n2_s{seed}.pt'
+            rows.append({'map': 'm', 'team_size': 2, 'method': 'stage', 'seed': seed, 'policy': pol,
+                         'episodes': 400, 'capture_times': ct.tolist(), 'mean_capture_time': float(ct.mean()),
+                         'capture_rate': 1.0, 'total_s': 1.0})
+            f = rng.permutation(ct) + shift               # another list of the same difficulty, moved by shift
+            fresh[pol] = {'mean_capture_time': float(f.mean()), 'ci95': 1.96 * f.std(ddof=1) / 20,
+                          'capture_times': f.tolist()}
+        return rows, fresh
+    for shift, word in ((0.0, 'yes'), (3.0, '**no**')):
+        rows, fresh = rows_and_fresh(shift)
+        md = cf.report(cf.FreshConfig(), rows, {}, fresh, 'cmd')
+        (line,) = [ln for ln in md.split('## Each policy')[0].splitlines() if ln.startswith('| m | 2 | stage | 2 |')]
+        assert line.split(' | ')[8] == word, line
+        assert f'{1 if word == "yes" else 0} of 1 rows reproduced' in md

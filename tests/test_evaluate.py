@@ -12,7 +12,7 @@ from stage_planner.planners.baselines import ConservativePlanner
 from stage_planner.core.evaluate import evaluate
 from stage_planner.cli.eval import main
 from stage_planner.core.policy import RandomPolicy
-from stage_planner.core.stats import Z95, mean_ci95
+from stage_planner.core.stats import Z95, mean_ci95, runs_ci95
 
 KEYS = {'mean_capture_time', 'ci95', 'capture_rate', 'episodes', 'map', 'map_hash', 'policy', 'baseline',
         'passable_prob', 'seed', 'seconds'}
@@ -33,6 +33,23 @@ def test_mean_ci95():
     assert mean_ci95([7]) == (7.0, 0.0)
     with pytest.raises(ValueError):
         mean_ci95([])
+
+
+def test_runs_ci95_counts_shared_episodes_once():
+    ep = np.random.default_rng(0).normal(10, 3, 500)                 # the list's episodes
+    same = [ep, ep + 0.01, ep - 0.01]                                   # three runs, almost identical
+    m, h = runs_ci95(same, seed_term=False)
+    assert m == pytest.approx(ep.mean()) and h == pytest.approx(mean_ci95(ep)[1], rel=1e-3)
+    assert h > 1.6 * mean_ci95(np.concatenate(same))[1]                 # pooled as 1,500: far too narrow
+    # the seed term: runs whose means differ widen it; on a one-run list there is none
+    apart = [ep, ep + 1.0, ep - 1.0]
+    assert runs_ci95(apart)[1] > runs_ci95(apart, seed_term=False)[1] + 0.5
+    assert runs_ci95([ep]) == runs_ci95([ep], seed_term=False) == pytest.approx(mean_ci95(ep))
+    # a run that stopped early is a prefix: the mean pools what was run
+    m2, _ = runs_ci95([[1.0, 2.0, 3.0], [5.0]])
+    assert m2 == pytest.approx(11 / 4)
+    with pytest.raises(ValueError, match='without episodes'):
+        runs_ci95([[1.0], []])
 
 
 def test_evaluate_counts_and_reproducible():

@@ -36,7 +36,7 @@ import threading
 import time
 import warnings
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -80,10 +80,30 @@ class EdgeIndex:
     graphs: int = 0
     n: int = 0
     inputs: torch.Tensor | None = None
+    memo: dict = field(default_factory=dict, repr=False, compare=False)   # transpose() of a rows index
 
     @property
     def P(self) -> int:
         return int(self.col.numel())
+
+    @property
+    def full(self) -> bool:
+        return self.src_row is None
+
+    def transpose(self):
+        """``(crow_t [cols + 1], col_t [P], perm_t [P])``: the CSR of the transpose (entry k of it is
+        entry ``perm_t[k]`` here). Built with the full index; for a rows index on first use (the
+        backward w.r.t. the input features), then kept: a scatter of the ``[P, C]`` messages would
+        cost far more than this one sort."""
+        if self.crow_t is not None:
+            return self.crow_t, self.col_t, self.perm_t
+        if 't' not in self.memo:
+            with torch.no_grad():
+                order = torch.argsort(self.col, stable=True)
+                crow_t = torch.zeros(self.cols + 1, dtype=IDX)
+                torch.cumsum(torch.bincount(self.col, minlength=self.cols), 0, dtype=IDX, out=crow_t[1:])
+                self.memo['t'] = (crow_t, self.row.index_select(0, order), order.to(IDX))
+        return self.memo['t']
 
 
 IDX = torch.int32   # index dtype of the CSR arrays (MKL's sparse kernels take int32 without a conversion)
@@ -423,17 +443,13 @@ class _EdgeAttention(torch.autograd.Function):
         G, C = z.shape[0], z.shape[2]
         g_out = g_out.contiguous()
         dst = ei.row if ei.dst is None else ei.dst
-        full = ei.crow_t is not None
         gsrc = torch.zeros(G, ei.cols, dtype=z.dtype) if need_src else None
         gdst = torch.zeros(G, ei.cols, dtype=z.dtype) if need_dst else None
-        gz = (z.new_empty(G, ei.cols, C) if full else z.new_zeros(G, ei.cols, C)) if need_z else None
+        gz = z.new_empty(G, ei.cols, C) if need_z else None
+        crow_t, col_t, perm_t = ei.transpose() if need_z else (None, None, None)
         for g in range(G):
-            if need_z:                    # dL/dz = A^T g
-                if full:
-                    _spmm(_csr(ei.crow_t, ei.col_t, alpha[g].index_select(0, ei.perm_t), ei.cols, ei.rows),
-                          g_out[g], gz[g])
-                else:                     # few rows: scatter the messages
-                    gz[g].index_add_(0, ei.col, alpha[g].unsqueeze(-1) * g_out[g].index_select(0, ei.row))
+            if need_z:                    # dL/dz = A^T g (a row of A^T without entries is written as 0)
+                _spmm(_csr(crow_t, col_t, alpha[g].index_select(0, perm_t), ei.cols, ei.rows), g_out[g], gz[g])
             if need_src or need_dst:      # dL/dalpha_p = <g[row p], z[col p]>, softmax and LeakyReLU backward
                 ga = torch.sparse.sampled_addmm(_csr(ei.crow, ei.col, alpha[g], ei.rows, ei.cols), g_out[g],
                                                 z[g].t(), beta=0.0).values()
@@ -490,7 +506,7 @@ class GATLayer(nn.Module):
             return out + self.bias if self.bias is not None else out
         if edges is None:
             edges = edge_index(adj, 1 if tiled else B // Ba, self.heads)
-        if edges.n != n or edges.H != self.heads or edges.crow_t is None or (B * n * self.heads) % edges.cols:
+        if edges.n != n or edges.H != self.heads or not edges.full or (B * n * self.heads) % edges.cols:
             raise ValueError(f'edges: a full index of {edges.graphs} graphs of {edges.n} nodes, {edges.H} heads; '
                              f'layer input has {B} graphs of {n} nodes, {self.heads} heads')
         return self.attend(x.reshape(-1, edges.cols // self.heads, x.shape[-1]), edges).view(B, n, -1)
