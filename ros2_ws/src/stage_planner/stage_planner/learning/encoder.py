@@ -217,8 +217,11 @@ class BiScaleEncoder(nn.Module):
             back = slot[flat].view(B, -1)                      # [B, K] row of each query
 
         def finish(out, parts):
-            if nodes is not None:
-                out, parts = out[back], {k: v[back] for k, v in parts.items()}
+            if nodes is not None:   # [U, ...] rows -> [B, K, ...] (the parts only when asked for)
+                rows = back.reshape(-1)
+                out = out.index_select(0, rows).view(*back.shape, *out.shape[1:])
+                parts = {k: v.index_select(0, rows).view(*back.shape, *v.shape[1:])
+                         for k, v in parts.items()} if return_parts else parts
             return (out, parts) if return_parts else out
 
         if not cfg.bi_scale:
