@@ -143,3 +143,45 @@ def test_sim_publishes_no_clock_while_its_team_connects(ros_env):
             while time.monotonic() < end and not got:
                 ex.spin_once(timeout_sec=0.05)
             assert bool(got) == expect, (wait_s, len(got))
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_sim_refuses_another_mission_heard_just_after_its_planners_matched(ros_env):
+    """Another mission's planners use the same goal_pose topics, and its latched MissionStatus can
+    arrive after their publishers were matched: within team_settle_s the sim still refuses (no
+    /clock); with team_settle_s 0 its clock has started by then and it only warns."""
+    from in_process import sim_with_probe
+    from geometry_msgs.msg import PoseStamped
+    from rosgraph_msgs.msg import Clock
+    from stage_msgs_py import topics
+    from stage_msgs_py.node_runner import MissionConflict
+    from stage_msgs_py.qos import clock_qos, command_qos
+    from stage_msgs_py.ros import make_publisher
+
+    status = MissionStatus(state='running', step=3, capture_time=None, robots=('robot1', 'robot2'), stamp=1.0,
+                           mission='other-12345678', map_hash=load_map('simple_case').graph_tag())
+    for settle_s, refuses in ((2.0, True), (0.0, False)):
+        with sim_with_probe(team_wait_s=30.0, team_settle_s=settle_s, mission_id='mine-00000001') as (sim, probe, ex):
+            clocks = []
+            probe.create_subscription(Clock, topics.CLOCK, clocks.append, clock_qos())
+            goals = [probe.create_publisher(PoseStamped, topics.goal_pose(r), command_qos()) for r in ('robot1', 'robot2')]
+            end = time.monotonic() + 10.0
+            while time.monotonic() < end and not all(sim.goal_subs[r].get_publisher_count() for r in ('robot1', 'robot2')):
+                ex.spin_once(timeout_sec=0.05)
+            assert all(g.get_subscription_count() for g in goals)
+            late = time.monotonic() + 0.5                      # the other mission's status comes 0.5 s later
+            while time.monotonic() < late:
+                ex.spin_once(timeout_sec=0.05)
+            make_publisher(probe, 'mission_status').publish(status)
+            raised = None
+            end = time.monotonic() + 3.0
+            try:
+                while time.monotonic() < end:
+                    ex.spin_once(timeout_sec=0.05)
+            except MissionConflict as e:
+                raised = e
+            assert (raised is not None) == refuses, (settle_s, raised, len(clocks))
+            assert bool(clocks) == (not refuses)
+            if refuses:
+                assert "another mission ('other-12345678'" in str(raised)

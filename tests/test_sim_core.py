@@ -56,7 +56,8 @@ def test_missing_scenario_file(topo, tmp_path):
 
 
 @pytest.mark.parametrize('field,value', [('speed', 0.0), ('time_scale', -1.0), ('odom_rate_hz', float('nan')),
-                                         ('odom_noise_std', -0.1)])
+                                         ('odom_noise_std', -0.1), ('team_wait_s', float('inf')),
+                                         ('team_settle_s', -1.0), ('team_settle_s', float('nan'))])
 def test_bad_sim_config(field, value):
     import dataclasses
     with pytest.raises(ScenarioError, match=field):

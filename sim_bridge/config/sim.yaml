@@ -11,6 +11,7 @@
     probe_period_s: 0.5
     robot_timeout_s: 30.0
     team_wait_s: 10.0
+    team_settle_s: 1.0
     mission_id: ''
     out_dir: ''
     record_bag: true

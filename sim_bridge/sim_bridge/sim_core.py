@@ -72,6 +72,9 @@ class SimConfig:
     mission_id: str = ''           # this mission's id, carried by every message it publishes ('' = unscoped)
     team_wait_s: float = 10.0      # wall seconds the clock may stay at 0 until every robot's planner is connected
                                    # (its goal_pose publisher matched): no simulated time passes during discovery; 0 = start at once
+    team_settle_s: float = 1.0     # wall seconds the clock still waits once every planner is matched (not with team_wait_s 0):
+                                   # another mission's latched MissionStatus / RobotState, which may arrive after its planners'
+                                   # publishers were discovered, refuses the start in this window instead of being ignored after it
 
     def log_line(self) -> str:
         return 'sim config: ' + ', '.join(f'{k}={v!r}' for k, v in dataclasses.asdict(self).items())
@@ -84,8 +87,10 @@ def validate_config(cfg: SimConfig) -> SimConfig:
             raise ScenarioError(f'parameter {name}: must be a finite number > 0, got {v}')
     if not MISSION_RE.match(cfg.mission_id):
         raise ScenarioError(f'parameter mission_id: must be at most 64 characters of [A-Za-z0-9_.:-], got {cfg.mission_id!r}')
-    if not math.isfinite(cfg.team_wait_s) or cfg.team_wait_s < 0:
-        raise ScenarioError(f'parameter team_wait_s: must be a finite number >= 0, got {cfg.team_wait_s}')
+    for name in ('team_wait_s', 'team_settle_s'):
+        v = getattr(cfg, name)
+        if not math.isfinite(v) or v < 0:
+            raise ScenarioError(f'parameter {name}: must be a finite number >= 0, got {v}')
     if not math.isfinite(cfg.odom_noise_std) or cfg.odom_noise_std < 0:
         raise ScenarioError(f'parameter odom_noise_std: must be >= 0, got {cfg.odom_noise_std}')
     if cfg.num_robots < 0 or cfg.horizon < 0:

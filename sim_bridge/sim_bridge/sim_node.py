@@ -134,6 +134,7 @@ class SimNode(Node):
         self.last_mission = -math.inf                                # wall (monotonic)
         self.sent_end = False
         self.team_deadline = time.monotonic() + cfg.team_wait_s if cfg.team_wait_s > 0 else None
+        self.settle_until = None          # wall (monotonic) time the clock may start once the team is matched
         self._emit(self.sim.initial_messages(self.clock_s))
         self.timer = self.create_timer(1.0 / cfg.odom_rate_hz, self._on_timer)
         self.diagnostics = DiagnosticsPublisher(self, NODE_NAME)
@@ -208,12 +209,18 @@ class SimNode(Node):
         return Time(nanoseconds=self._clock_ns()).to_msg()
 
     def _team_connected(self, wall: float) -> bool:
-        """Whether the clock may run: every robot's planner is matched (or ``team_wait_s`` is over)."""
+        """Whether the clock may run: every robot's planner is matched (or ``team_wait_s`` is over), and
+        ``team_settle_s`` has passed since, so that another mission's latched messages have arrived
+        (a goal_pose publisher of the same name may be that mission's planner)."""
         if self.team_deadline is None:
             return True
         missing = [r for r, sub in self.goal_subs.items() if sub.get_publisher_count() == 0]
         if missing and wall < self.team_deadline:
             return False
+        if not missing:
+            self.settle_until = wall + self.cfg.team_settle_s if self.settle_until is None else self.settle_until
+            if wall < self.settle_until:
+                return False
         if missing:
             self.get_logger().warning(f'no planner connected for {", ".join(missing)} within team_wait_s '
                                       f'{self.cfg.team_wait_s:g} s: the clock starts without it')
