@@ -392,3 +392,24 @@ def test_real_time_reveal_by_arriving_robot_equals_pure_env(tmp_path, ros_env):
     assert revealed and revealed[0] >= 1 and seq[revealed[0]][1] == 3      # by robot2, arriving at node 3
     logs = ''.join(open(os.path.join(out, 'logs', f'{r}_stage_planner.log')).read() for r in ('robot1', 'robot2'))
     assert 'no probe result' not in logs and 'no reveal' not in logs
+
+
+@pytest.mark.slow
+def test_two_planners_with_lookahead_agree_with_the_pure_env(tmp_path, ros_env):
+    """Each planner runs the lookahead (planner parameter lookahead_samples) over the optimistic
+    baseline from its own copy of the team's knowledge; the robots' moves must be the ones of the
+    pure environment with the same lookahead policy, which on this scenario differ from the base's
+    (so a planner that dropped the lookahead, or two planners that scored it from different views,
+    would fail)."""
+    topo = load_map('simple_case')
+    sc = load_scenario(SCN['blocked'], topo)
+    want = pure_rollout(topo, load_policy_spec('baseline:optimistic', topo, 4), sc, sc.seed)
+    assert want != pure_rollout(topo, load_policy_spec('baseline:optimistic', topo), sc, sc.seed)
+    out = str(tmp_path / 'out')
+    cfg = BringupConfig(policy='baseline:optimistic', scenario=SCN['blocked'], time_scale=10.0, out_dir=out,
+                        with_map_server=False, planner_params=(('lookahead_samples', 4),))
+    res = bringup.run(cfg, timeout=90.0, quiet=True, linger_s=0.2)
+    assert res['state'] == 'captured', res
+    seq, recs = episode(out)
+    assert seq == want
+    assert recs[-1]['capture_time'] == len(want) - 1
