@@ -101,6 +101,25 @@ def _machines_of_runs(runs: list) -> list:
     return ['Runs by machine: ' + '; '.join(f'{m}: {k}' for m, k in sorted(seen.items())) + '.', '']
 
 
+def _capped_runs(runs: list, args) -> list:
+    """A line counting the runs that the config's wall-clock cap (``max_minutes``) stopped before its
+    ``updates``: the cap binds on a loaded or slower machine, so those seeds trained less."""
+    from stage_planner.learning.train_config import TrainConfig
+    cfg = TrainConfig.from_yaml(args.config)
+    updates, minutes = args.updates or cfg.updates, args.max_minutes or cfg.max_minutes
+    short = [r for r in runs if r['updates_run'] < updates]
+    if not short:
+        return []
+    by = {}
+    for r in short:
+        by.setdefault(LABEL[r['variant']], []).append(r)
+    return [f'{len(short)} of the {len(runs)} runs stopped at the wall-clock cap ({minutes:g} min) before '
+            f'{updates} updates (' + '; '.join(f'{v}: {len(rs)}, {min(r["updates_run"] for r in rs)}-'
+                                               f'{max(r["updates_run"] for r in rs)} updates'
+                                               for v, rs in by.items())
+            + '): the cap binds when the machine is loaded or slower, so those seeds trained less.', '']
+
+
 def write_table(runs: list, opt: dict, args, wall: float) -> None:
     import numpy as np
     runs = all_runs(args.work)
@@ -137,6 +156,7 @@ def write_table(runs: list, opt: dict, args, wall: float) -> None:
              f'{sum(r["train_wall_s"] for r in runs) / 60:.1f} min ('
              + (f'this invocation: {wall / 60:.1f} min' if wall > 0 else 're-rendered from the cached runs, nothing trained')
              + ').', '',
+             *_capped_runs(runs, args),
              '| Variant | p = 0.3 ours | paper | p = 0.5 ours | paper | p = 0.7 ours | paper |',
              '|---|---|---|---|---|---|---|']
     for v in PAPER:

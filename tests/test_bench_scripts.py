@@ -282,6 +282,13 @@ def test_table1_counts_seeds_within_two_percent_of_the_optimum(tmp_path):
     t1.write_table([], opt, args, 0.0)
     assert 'Runs by machine: 2 CPUs, AMD EPYC; quiet: 1; not recorded (trained before runs recorded their machine): 2.' \
         in md.read_text()
+    # every run stopped after 3 of the config's updates: the wall-clock cap bound them
+    from stage_planner.learning.train_config import TrainConfig
+    cfg = TrainConfig.from_yaml(t1.CONFIG)
+    assert (f'3 of the 3 runs stopped at the wall-clock cap ({cfg.max_minutes:g} min) before {cfg.updates} '
+            'updates (STAGE: 3, 3-3 updates)') in md.read_text()
+    t1.write_table([], opt, t1.argparse.Namespace(**{**vars(args), 'updates': 3}), 0.0)
+    assert 'wall-clock cap' not in md.read_text()       # 3 updates asked, 3 run
 
 
 @pytest.mark.parametrize('argv, words', [(['--variants', 'none,bogus'], 'bogus'),
