@@ -358,18 +358,7 @@ def test_bringup_reused_out_dir_starts_a_new_mission(tmp_path, ros_env):
 def test_office_four_robots_equals_pure_env(tmp_path, ros_env):
     """Team-size override through every node (map server, 4 planners, sim), statuses and target drawn
     from the priors with the seed."""
-    from sim_bridge.sim_core import SimScenario
-    from topo_map.loader import ScenarioOverrides
-    out = str(tmp_path / 'out')
-    cfg = BringupConfig(map='office', num_robots=4, policy='baseline:optimistic', seed=3, time_scale=20.0,
-                        out_dir=out)
-    res = bringup.run(cfg, timeout=90.0, quiet=True, linger_s=0.2)
-    assert res['state'] in ('captured', 'timeout'), res
-    topo = load_map('office', ScenarioOverrides(num_robots=4))
-    with open(os.path.join(out, 'episode.jsonl')) as f:
-        recs = [json.loads(l) for l in f if l.strip()]
-    seq = [[r['robots'][n] for n in topo.robot_names] for r in recs if 'robots' in r]
-    assert seq == pure_rollout(topo, load_policy_spec('baseline:optimistic', topo), SimScenario(seed=3), 3)
+    _mission_equals_pure_env(tmp_path, 'office', 'baseline:optimistic', seed=3, num_robots=4)
 
 
 @pytest.mark.slow
@@ -413,3 +402,61 @@ def test_two_planners_with_lookahead_agree_with_the_pure_env(tmp_path, ros_env):
     seq, recs = episode(out)
     assert seq == want
     assert recs[-1]['capture_time'] == len(want) - 1
+
+
+def _made_up_map(path):
+    """A map no file of the repository holds: a 3 x 4 grid with ids from 101, two vulnerable edges,
+    three robots with names other than robotN starting apart, a random-walk target."""
+    ids = [[101 + 4 * r + c for c in range(4)] for r in range(3)]
+    nodes = [{'id': ids[r][c], 'x': 1.5 * c, 'y': 1.5 * r} for r in range(3) for c in range(4)]
+    edges = [[ids[r][c], ids[r][c + 1]] for r in range(3) for c in range(3)] \
+        + [[ids[r][c], ids[r + 1][c]] for r in range(2) for c in (0, 3)] + [[ids[0][1], ids[1][1]]]
+    doc = {'format': 'stage_topo_map', 'version': 1, 'name': 'made_up_grid', 'frame_id': 'map',
+           'arrival_radius': 0.3, 'nodes': nodes, 'edges': edges,
+           'vulnerable_edges': [{'edge': [ids[0][1], ids[1][1]], 'p': 0.4}, {'edge': [ids[1][2], ids[1][3]], 'p': 0.6}],
+           'scenario': {'robots': [{'name': 'scout', 'start': ids[0][0]}, {'name': 'hauler_2', 'start': ids[2][0]},
+                                   {'name': 'Crane', 'start': ids[0][3]}],
+                        'target_prior': {ids[1][1]: 0.4, ids[2][2]: 0.3, ids[1][2]: 0.3},
+                        'target_motion': {'model': 'random_walk'}, 'horizon': 25}}
+    import yaml
+    with open(path, 'w') as f:
+        yaml.safe_dump(doc, f)
+    return str(path)
+
+
+def _mission_equals_pure_env(tmp_path, map_path, policy, seed, **overrides):
+    from sim_bridge.sim_core import SimScenario
+    from topo_map.loader import overrides_from_params
+    out = str(tmp_path / 'out')
+    cfg = BringupConfig(map=map_path, policy=policy, seed=seed, time_scale=20.0, out_dir=out, **overrides)
+    res = bringup.run(cfg, timeout=90.0, quiet=True, linger_s=0.2)
+    assert res['state'] in ('captured', 'timeout'), res
+    ov = overrides_from_params(cfg.passable_prob, cfg.num_robots, cfg.horizon)
+    topo = load_map(map_path, ov if ov.any() else None)
+    with open(os.path.join(out, 'episode.jsonl')) as f:
+        recs = [json.loads(l) for l in f if l.strip()]
+    seq = [[r['robots'][n] for n in topo.robot_names] for r in recs if 'robots' in r]
+    assert seq == pure_rollout(topo, load_policy_spec(policy, topo), SimScenario(seed=seed), seed)
+    return topo, out
+
+
+@pytest.mark.slow
+def test_made_up_map_three_named_robots_equals_pure_env(tmp_path, ros_env):
+    """A map written by the test (ids from 101, robots 'scout', 'hauler_2', 'Crane', random-walk target):
+    every node takes it from the path, each robot's topics live under its own name, and the mission is
+    the pure environment's."""
+    path = _made_up_map(tmp_path / 'grid.yaml')
+    topo, out = _mission_equals_pure_env(tmp_path, path, 'baseline:optimistic', seed=6)   # 10 moves
+    from sim_bridge.bag_writer import read_bag
+    topics = {t for t, *_ in read_bag(os.path.join(out, 'bag'))}
+    assert {f'/{r}/{leaf}' for r in ('scout', 'hauler_2', 'Crane') for leaf in ('odom', 'goal_pose')} <= topics
+
+
+@pytest.mark.slow
+def test_unshipped_map_with_its_learned_policy_equals_pure_env(tmp_path, ros_env):
+    """results/learner_trials/own_wings20.yaml (not a shipped map) with the actor trained on it, at the
+    prior it was trained for (a scenario override through every node)."""
+    trials = os.path.join(ROOT, 'results', 'learner_trials')
+    policy = os.path.join(trials, 'own_wings20_p08.pt')
+    _mission_equals_pure_env(tmp_path, os.path.join(trials, 'own_wings20.yaml'), policy, seed=1,   # 9 moves
+                             passable_prob=0.8)
