@@ -3,18 +3,24 @@
 per node) with one injected fault each, and what became of them.
 
     python scripts/fault_suite.py --missions 50 --out results/reliability      # resumable
+    python scripts/fault_suite.py --map MY_MAP.yaml --policy MY_ACTOR.pt --missions 16 \
+        --out results/reliability_mine --report results/reliability_mine.md   # any map and policy
 
-Each mission runs simple_case with 2 robots (policy ``policies/simple_case/p05.pt``, scenario
-``sim_bridge/config/simple_{blocked,passable}.yaml``, time scale 2) on a ROS domain of its own, and
-gets the fault of its index (``FAULTS`` in turn):
+By default each mission runs simple_case with 2 robots (policy ``policies/simple_case/p05.pt``,
+scenario ``sim_bridge/config/simple_{blocked,passable}.yaml``); with ``--map`` another map, whose edge
+statuses and target start each mission draws from the map's priors with the mission's index as the
+episode seed. Time scale 2, a ROS domain per mission; each gets the fault of its index (``FAULTS`` in
+turn). "The first / last robot" are the first / last of the map's scenario:
 
 * ``none`` -- control.
-* ``planner_kill`` -- robot2's planner SIGKILLed after team step 2; bringup restarts it (it resumes
-  from its state file).
-* ``odom_jump`` -- five odometry messages on ``/robot1/odom`` that put the robot at the far end of the map.
+* ``planner_kill`` -- the last robot's planner SIGKILLed after team step 2; bringup restarts it (it
+  resumes from its state file).
+* ``odom_jump`` -- five odometry messages on the first robot's ``odom`` that put it 8 m beyond the
+  map's far corner.
 * ``odom_dropout`` -- the sim stopped (SIGSTOP) for 3 wall seconds, then continued: no odometry, no clock.
-* ``forged`` -- on the shared topics: an edge report by a robot not in the map, a 20 kB payload, a
-  RobotState of robot2 at step 50, garbage JSON, a TargetFound by a robot not in the map.
+* ``forged`` -- on the shared topics (about the map's first vulnerable edge, or its first edge): an edge
+  report by a robot not in the map, a 20 kB payload, a RobotState of the last robot at step 50,
+  garbage JSON, a TargetFound by a robot not in the map.
 * ``other_mission`` -- a second ``stage-bringup`` started on the same domain (the first mission's sim held meanwhile).
 * ``sim_sigint`` / ``sim_kill`` -- the sim stopped by SIGINT / SIGKILL after team step 2 (unrecoverable).
 
@@ -25,14 +31,15 @@ SIGKILLed) the end record is there; edge reports a planner made after the sim di
 A recoverable fault passes when the mission is captured and equals the pure environment; an
 unrecoverable one when bringup exits 1 with no false edge report. Results: ``OUT/runs/*.json`` (one
 per mission, with the commit it ran on: a rerun skips the missions already recorded; delete a
-record to run that mission again), the report ``--report`` (``results/reliability.md``) and ``.json``.
+record to run that mission again; records of another map or policy are refused), the report
+``--report`` (``results/reliability.md``) and ``.json``.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
-import platform
 import re
 import shutil
 import signal
@@ -43,15 +50,71 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FAULTS = ('none', 'planner_kill', 'odom_jump', 'odom_dropout', 'forged', 'other_mission', 'sim_sigint', 'sim_kill')
 RECOVERABLE = {'none', 'planner_kill', 'odom_jump', 'odom_dropout', 'forged', 'other_mission'}
+DEFAULT_MAP = 'simple_case'
 POLICY = os.path.join(REPO, 'policies', 'simple_case', 'p05.pt')
 SCENARIOS = [os.path.join(REPO, 'sim_bridge', 'config', f'simple_{s}.yaml') for s in ('blocked', 'passable')]
 TIME_SCALE = 2.0
 PID_RE = re.compile(r'stage-bringup: start (\S+) \(pid (\d+)\)')
 
 
-def bringup_cmd(scenario: str, out: str, mission_id: str):
-    return [sys.executable, '-m', 'stage_planner.bringup.cli', '--policy', POLICY, '--scenario', scenario,
-            '--time-scale', str(TIME_SCALE), '--out', out, '--mission-id', mission_id, '--timeout', '240']
+def _abs(spec: str) -> str:
+    """A map / policy argument as the mission commands take it: a file as an absolute path, else as given
+    (a shipped map name, a shipped policy name, ``baseline:<name>``)."""
+    return os.path.abspath(spec) if os.path.isfile(spec) else spec
+
+
+def _rel(spec: str) -> str:
+    """A map / policy argument as records and reports name it: a file inside the checkout relative to it."""
+    a = _abs(spec)
+    return os.path.relpath(a, REPO) if os.path.isabs(a) and a.startswith(REPO + os.sep) else spec
+
+
+class Setup:
+    """What every mission of a suite shares: the map (path or shipped name), its topology, the policy,
+    and the missions' scenarios (simple_case: the two scenario files in turn; another map: none, the
+    episode seed is the mission index). Raises ``MapError`` / ``ConfigError`` for a bad map / policy."""
+
+    def __init__(self, map_arg: str, policy: str, overrides=None):
+        from stage_planner.runtime.planner_config import load_policy_spec
+        from topo_map.loader import ScenarioOverrides, load_map
+        self.map_arg, self.policy = _abs(map_arg), _abs(policy)
+        self.ov = overrides or ScenarioOverrides()
+        self.flags = [a for k, v in dataclasses.asdict(self.ov).items() if v is not None
+                      for a in (f'--{k.replace("_", "-")}', str(v))]    # the same overrides for stage-bringup
+        # as the records and the report give them
+        self.names = {'map': _rel(map_arg), 'policy': _rel(policy), 'overrides': ' '.join(self.flags)}
+        self.topo = load_map(self.map_arg, self.ov if self.ov.any() else None)
+        load_policy_spec(self.policy, self.topo)       # a wrong checkpoint fails here, before any mission
+        self.scenarios = SCENARIOS if self.map_arg == DEFAULT_MAP else []
+        self.robots = list(self.topo.robot_names)
+        self.edge = list(next(iter(self.topo.vulnerable), self.topo.edges[0]))
+        xy = self.topo.positions()
+        self.far = (float(xy[:, 0].max()) + 8.0, float(xy[:, 1].max()) + 8.0)
+        self.last_node = int(self.topo.node_ids[-1])
+
+    def scenario(self, i: int) -> str:
+        return self.scenarios[i % len(self.scenarios)] if self.scenarios else ''
+
+    def label(self, i: int) -> str:
+        return os.path.basename(self.scenario(i)) if self.scenarios else f'seed {i}'
+
+    def bringup_cmd(self, i: int, out: str, mission_id: str):
+        where = ['--scenario', self.scenario(i)] if self.scenarios else ['--seed', str(i)]
+        return [sys.executable, '-m', 'stage_planner.bringup.cli', '--map', self.map_arg, '--policy', self.policy,
+                *self.flags, *where, '--time-scale', str(TIME_SCALE), '--out', out, '--mission-id', mission_id,
+                '--timeout', '240']
+
+    def pure_sequence(self, i: int):
+        """The pure environment's node ids per team step ``[steps+1][N]`` for mission ``i``."""
+        from sim_bridge.sim_core import SimScenario, load_scenario
+        from stage_planner.core.env import Scenario
+        from stage_planner.core.rollout import rollout_paths
+        from stage_planner.registry import resolve
+        sc = load_scenario(self.scenario(i), self.topo) if self.scenarios else SimScenario(seed=i)
+        paths, _ = rollout_paths(self.topo, resolve(self.policy, self.topo),
+                                 Scenario(edge_passable=dict(sc.edge_passable), target_start=sc.target_start,
+                                          seed=sc.seed), sc.seed)
+        return [list(step) for step in zip(*paths)]
 
 
 def team_step(out: str) -> int:
@@ -91,7 +154,7 @@ class Injector:
             self.ex.spin_once(timeout_sec=0.05)
         self.ex.spin_once(timeout_sec=0.5)
 
-    def odom_jump(self) -> None:
+    def odom_jump(self, robot: str, far) -> None:
         from nav_msgs.msg import Odometry
         from stage_msgs_py import topics
         from stage_msgs_py.qos import sensor_qos
@@ -99,21 +162,24 @@ class Injector:
         for _ in range(5):
             m = Odometry()
             m.header.frame_id = 'odom'
-            m.pose.pose.position.x, m.pose.pose.position.y = 8.0, 8.0     # far from the robot
+            m.pose.pose.position.x, m.pose.pose.position.y = far          # far from the robot
             m.pose.pose.orientation.w = 1.0
             msgs.append(m)
-        self.publish(topics.odom('robot1'), msgs, sensor_qos(), Odometry)
+        self.publish(topics.odom(robot), msgs, sensor_qos(), Odometry)
 
-    def forged(self, mission_id: str) -> None:
+    def forged(self, setup: 'Setup', mission_id: str) -> None:
         from std_msgs.msg import String
         from stage_msgs_py import topics
         from stage_msgs_py.qos import shared_state_qos
-        edge = {'v': 1, 'kind': 'edge_status', 'edge': [3, 16], 'status': 'passable', 'reporter': 'robot9',
+        stranger = next(f'intruder{k}' for k in range(100) if f'intruder{k}' not in setup.robots)
+        edge = {'v': 1, 'kind': 'edge_status', 'edge': setup.edge, 'status': 'passable', 'reporter': stranger,
                 'stamp': 1.0, 'source': 'operator', 'mission': mission_id}
-        big = dict(edge, reporter='robot1', source='probe', note='x' * 20000)
-        state = {'v': 1, 'kind': 'robot_state', 'robot': 'robot2', 'node': 17, 'goal': 17, 'step': 50,
-                 'mode': 'arrived', 'alive': True, 'stamp': 1.0, 'mission': mission_id}
-        found = {'v': 1, 'kind': 'target_found', 'robot': 'robot7', 'node': 17, 'stamp': 1.0, 'mission': mission_id}
+        big = dict(edge, reporter=setup.robots[0], source='probe', note='x' * 20000)
+        state = {'v': 1, 'kind': 'robot_state', 'robot': setup.robots[-1], 'node': setup.last_node,
+                 'goal': setup.last_node, 'step': 50, 'mode': 'arrived', 'alive': True, 'stamp': 1.0,
+                 'mission': mission_id}
+        found = {'v': 1, 'kind': 'target_found', 'robot': stranger, 'node': setup.last_node, 'stamp': 1.0,
+                 'mission': mission_id}
         q = shared_state_qos()
         self.publish(topics.EDGE_STATUS, [String(data=json.dumps(edge)), String(data=json.dumps(big)),
                                           String(data='{not json')], q, String)
@@ -126,20 +192,7 @@ class Injector:
         self.ctx.try_shutdown()
 
 
-def pure_sequence(scenario: str):
-    from sim_bridge.sim_core import load_scenario
-    from stage_planner.core.env import Scenario
-    from stage_planner.core.rollout import rollout_paths
-    from stage_planner.registry import resolve
-    from topo_map.loader import load_map
-    topo = load_map('simple_case')
-    sc = load_scenario(scenario, topo)
-    paths, _ = rollout_paths(topo, resolve(POLICY, topo), Scenario(edge_passable=dict(sc.edge_passable),
-                                                                 target_start=sc.target_start, seed=sc.seed), sc.seed)
-    return [list(step) for step in zip(*paths)]
-
-
-def check_records(out: str, killed: bool):
+def check_records(out: str, killed: bool, robots):
     """``(node sequence, log complete, bag readable)`` of a finished mission's outputs."""
     seq, whole = [], True
     try:
@@ -153,7 +206,7 @@ def check_records(out: str, killed: bool):
                         whole = False
     except OSError:
         recs, whole = [], False
-    seq = [[r['robots'][n] for n in ('robot1', 'robot2')] for r in recs if 'robots' in r]
+    seq = [[r['robots'][n] for n in robots] for r in recs if 'robots' in r]
     complete = whole and bool(recs) and (killed or recs[-1].get('event') == 'end')
     try:
         from sim_bridge.bag_writer import read_bag
@@ -178,16 +231,15 @@ def false_reports(out: str, since_wall: float) -> int:
     return n
 
 
-def run_mission(i: int, fault: str, work: str, domain: int) -> dict:
+def run_mission(setup: Setup, i: int, fault: str, work: str, domain: int) -> dict:
     from stage_planner.core.machine import git_commit
-    scenario = SCENARIOS[i % len(SCENARIOS)]
     out = os.path.join(work, f'm{i:03d}')
     mission_id = f'fault-{i:03d}'
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
     for d in (out, out + '_second'):       # a rerun: an old episode.jsonl would read as this mission's progress
         shutil.rmtree(d, ignore_errors=True)
     t0 = time.monotonic()
-    proc = subprocess.Popen(bringup_cmd(scenario, out, mission_id) + ['--restarts', '3'], env=env,
+    proc = subprocess.Popen(setup.bringup_cmd(i, out, mission_id) + ['--restarts', '3'], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     pids, lines = {}, []
 
@@ -204,7 +256,7 @@ def run_mission(i: int, fault: str, work: str, domain: int) -> dict:
     reached = wait(lambda: team_step(out) >= 2 or proc.poll() is not None, 120)
     if reached and proc.poll() is None and fault != 'none':
         if fault == 'planner_kill':
-            os.kill(pids['robot2/stage_planner'], signal.SIGKILL)
+            os.kill(pids[f'{setup.robots[-1]}/stage_planner'], signal.SIGKILL)
         elif fault in ('sim_sigint', 'sim_kill'):
             died_at = time.time()
             os.kill(pids['sim_bridge'], signal.SIGINT if fault == 'sim_sigint' else signal.SIGKILL)
@@ -217,14 +269,14 @@ def run_mission(i: int, fault: str, work: str, domain: int) -> dict:
             # comes up: on a loaded machine the first could otherwise end before the second starts
             os.kill(pids['sim_bridge'], signal.SIGSTOP)
             try:
-                second = subprocess.run(bringup_cmd(scenario, out + '_second', f'other-{i:03d}'), env=env,
+                second = subprocess.run(setup.bringup_cmd(i, out + '_second', f'other-{i:03d}'), env=env,
                                         capture_output=True, text=True, timeout=240)
             finally:
                 os.kill(pids['sim_bridge'], signal.SIGCONT)
         else:
             inj = Injector(domain)
             try:
-                inj.odom_jump() if fault == 'odom_jump' else inj.forged(mission_id)
+                inj.odom_jump(setup.robots[0], setup.far) if fault == 'odom_jump' else inj.forged(setup, mission_id)
             finally:
                 inj.close()
     try:
@@ -233,10 +285,10 @@ def run_mission(i: int, fault: str, work: str, domain: int) -> dict:
         proc.kill()
         code = proc.wait()
     reader.join(timeout=10)      # bringup's last lines (its summary) are still in the pipe
-    seq, complete, readable = check_records(out, killed=fault == 'sim_kill')
+    seq, complete, readable = check_records(out, fault == 'sim_kill', setup.robots)
     summary = next((l for l in reversed(lines) if l.startswith('stage-bringup: mission')), lines[-1] if lines else '')
-    rec = {'mission': i, 'fault': fault, 'scenario': os.path.basename(scenario), 'exit': code, 'summary': summary,
-           'equals_pure_env': seq == pure_sequence(scenario), 'log_complete': complete, 'bag_readable': readable,
+    rec = {'mission': i, 'fault': fault, 'scenario': setup.label(i), **setup.names, 'exit': code, 'summary': summary,
+           'equals_pure_env': seq == setup.pure_sequence(i), 'log_complete': complete, 'bag_readable': readable,
            'false_reports': false_reports(out, died_at) if died_at else 0, 'wall_s': round(time.monotonic() - t0, 1),
            'commit': git_commit()}
     if second is not None:
@@ -250,15 +302,26 @@ def run_mission(i: int, fault: str, work: str, domain: int) -> dict:
     return rec
 
 
-def write_report(recs, args, wall: float) -> None:
-    from stage_planner.core.machine import machine_info
+def command(args, setup: Setup) -> str:
+    """The suite's command line as the report gives it (``--map`` / ``--policy`` only when not the default)."""
+    extra = ''.join(f' --{k} {setup.names[k]}' for k, v in (('map', DEFAULT_MAP), ('policy', _rel(POLICY)))
+                    if setup.names[k] != v) + ''.join(f' {a}' for a in setup.flags)
+    return f'python scripts/fault_suite.py{extra} --missions {args.missions}'
+
+
+def write_report(recs, args, wall: float, setup: Setup) -> None:
+    from stage_planner.core.machine import describe, machine_info
     by = {f: [r for r in recs if r['fault'] == f] for f in FAULTS}
+    scen = ('the scenario files ' + ', '.join(os.path.basename(x) for x in setup.scenarios) + ' in turn'
+            if setup.scenarios else 'edge statuses and target start drawn from the map\'s priors, episode seed = mission index')
     lines = ['# Fault-injection suite (`scripts/fault_suite.py`)', '',
-             f'Command: `python scripts/fault_suite.py --missions {args.missions}` (records in '
-             f'{os.path.relpath(args.out, REPO)}/runs); machine: {machine_info()}; {platform.python_version()}; '
-             f'wall {wall / 60:.1f} min for the missions run by the last invocation.', '',
-             f'{len(recs)} missions (simple_case, 2 robots, policy p05, time scale {TIME_SCALE}, one process per '
-             'node, a ROS domain each); what each fault is: the script\'s docstring.', '',
+             f'Command: `{command(args, setup)}` (records in '
+             f'{os.path.relpath(args.out, REPO)}/runs); machine: {describe()}, load average {machine_info()["loadavg"]}; '
+             f'{sum(r["wall_s"] for r in recs) / 60:.1f} min of missions (their records\' wall times; '
+             f'{wall / 60:.1f} min in the last invocation).', '',
+             f'{len(recs)} missions (map {setup.names["map"]}, {len(setup.robots)} robots '
+             f'({", ".join(setup.robots)}), policy {setup.names["policy"]}, {scen}, time scale {TIME_SCALE}, one '
+             'process per node, a ROS domain each); what each fault is: the script\'s docstring.', '',
              '| fault | missions | passed | captured = pure env | bags readable | episode logs complete | '
              'false edge reports |', '| --- | --- | --- | --- | --- | --- | --- |']
     for f, rs in by.items():
@@ -283,7 +346,21 @@ def write_report(recs, args, wall: float) -> None:
     with open(args.report, 'w') as f:
         f.write('\n'.join(lines) + '\n')
     with open(os.path.splitext(args.report)[0] + '.json', 'w') as f:
-        json.dump({'command': f'python scripts/fault_suite.py --missions {args.missions}', 'runs': recs}, f, indent=1)
+        json.dump({'command': command(args, setup), 'runs': recs}, f, indent=1)
+
+
+def _setup_words(names: dict) -> str:
+    return f'map {names["map"]}, policy {names["policy"]}' + (f', {names["overrides"]}' if names['overrides'] else '')
+
+
+def _recorded(runs: str) -> dict:
+    """``{file name: record}`` of the missions already recorded in ``runs``."""
+    out = {}
+    for name in sorted(os.listdir(runs)) if os.path.isdir(runs) else []:
+        if re.fullmatch(r'm\d{3}\.json', name):
+            with open(os.path.join(runs, name)) as f:
+                out[name] = json.load(f)
+    return out
 
 
 def main(argv=None) -> int:
@@ -295,28 +372,46 @@ def main(argv=None) -> int:
                     help='the report (and its .json beside it)')
     ap.add_argument('--work', default=os.path.join(REPO, 'out', 'fault_suite'), help='mission output dirs')
     ap.add_argument('--domain-base', type=int, default=160, help='first ROS_DOMAIN_ID (one per mission, mod 60)')
+    ap.add_argument('--map', default=DEFAULT_MAP, help=f'shipped map name or map YAML (default {DEFAULT_MAP})')
+    ap.add_argument('--policy', default=POLICY, help='checkpoint, shipped policy name or baseline:<name> for every '
+                    f'planner (default {_rel(POLICY)}; it must fit the map and the overrides)')
+    from topo_map.loader import add_override_args, overrides_from_args
+    add_override_args(ap)
     args = ap.parse_args(argv)
     if args.missions < 1:
         ap.error('--missions must be >= 1')
     if not 0 <= args.domain_base <= 172:
         ap.error('--domain-base must lie in 0..172 (60 domains are used)')
+    from stage_planner.runtime.planner_config import ConfigError
+    from topo_map.loader import MapError
+    try:
+        setup = Setup(args.map, args.policy, overrides_from_args(args))
+    except (MapError, ConfigError) as e:
+        ap.error(str(e))
     runs = os.path.join(args.out, 'runs')
+    old = _recorded(runs)
+    # records written before they named their setup are the default one's
+    default = {'map': DEFAULT_MAP, 'policy': _rel(POLICY), 'overrides': ''}
+    other = next((name for name, r in old.items() if {k: r.get(k, v) for k, v in default.items()} != setup.names), None)
+    if other:
+        theirs = {k: old[other].get(k, v) for k, v in default.items()}
+        ap.error(f'{os.path.join(runs, other)} is a mission of {_setup_words(theirs)}, not of '
+                 f'{_setup_words(setup.names)}: choose another --out (and --report)')
     os.makedirs(runs, exist_ok=True)
     recs, t0 = [], time.time()
     for i in range(args.missions):
         path = os.path.join(runs, f'm{i:03d}.json')
-        if os.path.isfile(path):
-            with open(path) as f:
-                recs.append(json.load(f))
+        if f'm{i:03d}.json' in old:
+            recs.append(old[f'm{i:03d}.json'])
             continue
-        rec = run_mission(i, FAULTS[i % len(FAULTS)], args.work, args.domain_base + i % 60)
+        rec = run_mission(setup, i, FAULTS[i % len(FAULTS)], args.work, args.domain_base + i % 60)
         with open(path, 'w') as f:
             json.dump(rec, f, indent=1)
         recs.append(rec)
         print(f'm{i:03d} {rec["fault"]}: {"pass" if rec["passed"] else "FAIL"} (exit {rec["exit"]}, '
               f'{rec["wall_s"]} s)', flush=True)
-        write_report(recs, args, time.time() - t0)
-    write_report(recs, args, time.time() - t0)
+        write_report(recs, args, time.time() - t0, setup)
+    write_report(recs, args, time.time() - t0, setup)
     return 0
 
 
