@@ -23,6 +23,10 @@ turn). "The first / last robot" are the first / last of the map's scenario:
   garbage JSON, a TargetFound by a robot not in the map.
 * ``other_mission`` -- a second ``stage-bringup`` started on the same domain (the first mission's sim held meanwhile).
 * ``sim_sigint`` / ``sim_kill`` -- the sim stopped by SIGINT / SIGKILL after team step 2 (unrecoverable).
+* ``planner_stall`` -- the last robot's planner stopped (SIGSTOP) for 3 wall seconds, then continued:
+  a hung process, not a dead one (its teammates hear nothing meanwhile).
+* ``map_server_kill`` -- topo_map's map server SIGKILLed after team step 2 (nothing restarts it): the
+  planners and the sim hold the map already, so the mission must not depend on it.
 
 Recorded per mission: bringup's exit code and last line; whether the node sequence of
 ``episode.jsonl`` equals the pure environment's; whether the bag reads back (``read_bag`` repairs a
@@ -48,8 +52,10 @@ import sys
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-FAULTS = ('none', 'planner_kill', 'odom_jump', 'odom_dropout', 'forged', 'other_mission', 'sim_sigint', 'sim_kill')
-RECOVERABLE = {'none', 'planner_kill', 'odom_jump', 'odom_dropout', 'forged', 'other_mission'}
+FAULTS = ('none', 'planner_kill', 'odom_jump', 'odom_dropout', 'forged', 'other_mission', 'sim_sigint', 'sim_kill',
+          'planner_stall', 'map_server_kill')
+RECOVERABLE = {'none', 'planner_kill', 'odom_jump', 'odom_dropout', 'forged', 'other_mission', 'planner_stall',
+               'map_server_kill'}
 DEFAULT_MAP = 'simple_case'
 POLICY = os.path.join(REPO, 'policies', 'simple_case', 'p05.pt')
 SCENARIOS = [os.path.join(REPO, 'sim_bridge', 'config', f'simple_{s}.yaml') for s in ('blocked', 'passable')]
@@ -260,10 +266,13 @@ def run_mission(setup: Setup, i: int, fault: str, work: str, domain: int) -> dic
         elif fault in ('sim_sigint', 'sim_kill'):
             died_at = time.time()
             os.kill(pids['sim_bridge'], signal.SIGINT if fault == 'sim_sigint' else signal.SIGKILL)
-        elif fault == 'odom_dropout':
-            os.kill(pids['sim_bridge'], signal.SIGSTOP)
+        elif fault in ('odom_dropout', 'planner_stall'):
+            pid = pids['sim_bridge' if fault == 'odom_dropout' else f'{setup.robots[-1]}/stage_planner']
+            os.kill(pid, signal.SIGSTOP)
             time.sleep(3.0)
-            os.kill(pids['sim_bridge'], signal.SIGCONT)
+            os.kill(pid, signal.SIGCONT)
+        elif fault == 'map_server_kill':
+            os.kill(pids['map_server'], signal.SIGKILL)
         elif fault == 'other_mission':
             # the first mission's sim is held (its clock stops, every node stays up) while the second
             # comes up: on a loaded machine the first could otherwise end before the second starts
@@ -333,7 +342,7 @@ def write_report(recs, args, wall: float, setup: Setup) -> None:
     lines += ['', f'**{sum(r["passed"] for r in recs)} of {len(recs)} passed**; unreadable bags: '
               f'{sum(not r["bag_readable"] for r in recs)}; incomplete episode logs: '
               f'{sum(not r["log_complete"] for r in recs)}.', '',
-              'Pass rule: a recoverable fault (none, planner_kill, odom_jump, odom_dropout, forged, other_mission) '
+              f'Pass rule: a recoverable fault ({", ".join(f for f in FAULTS if f in RECOVERABLE)}) '
               'ends captured with the pure environment\'s node sequence (other_mission: and the second mission '
               'refused); sim_sigint / sim_kill end with bringup exit 1 and no edge report after the sim died; '
               'every mission: bag readable, episode log whole (with its end record unless the sim was SIGKILLed).',

@@ -146,9 +146,11 @@ def _fake_mission(monkeypatch, tmp_path, codes):
     run of a stand-in counts itself in ``<label>.runs`` and exits with ``codes[label][run]`` (the
     last entry repeats; None = sleep until stopped). The mission watch is a module that does not exist
     (its exit is ignored), so the mission ends only by a child's exit."""
-    from stage_planner.bringup.nodes_spec import PLANNER_MODULE, NodeSpec
+    from stage_planner.bringup.nodes_spec import MAP_SERVER_MODULE, PLANNER_MODULE, NodeSpec
     specs = [NodeSpec('stage_planner', 'stage_planner', 'stage-planner', PLANNER_MODULE, '/robot1', ()),
              NodeSpec('sim_bridge', 'sim_bridge', 'sim-bridge', 'sim_bridge.sim_node', '', ())]
+    if 'map_server' in codes:   # the map server too, started first as bringup does
+        specs.insert(0, NodeSpec('map_server', 'topo_map', 'topo-map-server', MAP_SERVER_MODULE, '', ()))
     monkeypatch.setattr(bringup, 'prepare', lambda cfg: [(s, '') for s in specs])
     monkeypatch.setattr(bringup, 'WATCH', NodeSpec('mission_watch', 'p', 'e', 'no_such_module_stage_watch', '', ()))
 
@@ -188,6 +190,19 @@ def test_bringup_restarts_a_dead_planner_up_to_n_times(monkeypatch, tmp_path, ca
             'restart 1 of 2') in err
     assert 'stage-bringup: robot1/stage_planner exited with code 1 before the end of the mission: restart 2 of 2' in err
     assert 'exited with code 1 after 2 restarts' in summary(res, cfg.out_dir)
+
+
+def test_bringup_restarts_a_dead_map_server_and_the_planners_stay(monkeypatch, tmp_path, capsys):
+    """The map server keeps no state the transient-local topics do not give back: killed, it is started
+    again (the planners and the sim go on untouched), up to the same number of restarts."""
+    cfg, runs = _fake_mission(monkeypatch, tmp_path, {'map_server': [-9, -9, 1], 'robot1/stage_planner': [None],
+                                                      'sim_bridge': [None]})
+    res = bringup.run(cfg, timeout=60, quiet=True, restarts=2)
+    assert res['state'] == 'child_exited' and res['failed'] == 'map_server' and res['code'] == 1, res
+    assert res['restarts'] == {'map_server': 2} and runs('map_server') == 3
+    assert runs('robot1/stage_planner') == 1 and runs('sim_bridge') == 1
+    assert ('stage-bringup: map_server exited with signal SIGKILL before the end of the mission: restart 1 of 2'
+            in capsys.readouterr().err)
 
 
 def test_sim_waits_for_every_planner_to_come_up():

@@ -68,8 +68,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--in-process', action='store_true',
                     help='host every node in this one process (still over DDS) instead of one process each')
     ap.add_argument('--restarts', type=int, default=None, metavar='N',
-                    help='restart a planner process that dies before the end of the mission up to N times '
-                         f'(it resumes from its state file; 0 = end the mission; default {DEFAULT_RESTARTS}; '
+                    help='restart a planner or map-server process that dies before the end of the mission up '
+                         f'to N times each (a planner resumes from its state file; 0 = end the mission; default '
+                         f'{DEFAULT_RESTARTS}; '
                          'not with --in-process, where a node cannot die alone)')
     ap.add_argument('--mission-id', default=None,
                     help='the mission id every node stamps on its messages and checks on those it receives '

@@ -13,6 +13,7 @@ from stage_planner.runtime.parameters import DEFAULTS as PLANNER_DEFAULTS
 SPEED_MARGIN = 2.0               # the planners' max_speed over the simulated robots' speed
 PLANNER_MODULE = 'stage_planner.ros.planner_node'
 SIM_MODULE = 'sim_bridge.sim_node'
+MAP_SERVER_MODULE = 'topo_map.map_server_node'
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,7 @@ def node_list(cfg: BringupConfig) -> List[NodeSpec]:
         common['mission_id'] = cfg.mission_id
     out: List[NodeSpec] = []
     if cfg.with_map_server:
-        out.append(NodeSpec('map_server', 'topo_map', 'topo-map-server', 'topo_map.map_server_node', '',
+        out.append(NodeSpec('map_server', 'topo_map', 'topo-map-server', MAP_SERVER_MODULE, '',
                             _sorted({'map': cfg.map, **_override_params(cfg), **common})))
     for r in robots:
         p = {'robot': r, 'map': cfg.map, 'policy': cfg.policy, **_override_params(cfg), 'timing': cfg.timing,

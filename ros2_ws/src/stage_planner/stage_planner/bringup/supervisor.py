@@ -21,10 +21,12 @@ as Nav2's lifecycle manager does; a restarted planner is brought up the same way
 does not end active ends the mission (``lifecycle_failed``).
 
 Each child's command line is printed on stderr as it starts (``stage-bringup: start LABEL (pid P): CMD``).
-A planner that dies before the mission ends (a non-zero exit or a signal) is started again, up to
-``restarts`` times per planner, with the same command line: it resumes from its state file and the
-mission goes on. A planner that exits 0 (it was asked to stop) or 2 (it refused its parameters, and
-would refuse them again) ends the mission, as the sim, the map server or a planner out of restarts do.
+A planner or the map server that dies before the mission ends (a non-zero exit or a signal) is
+started again, up to ``restarts`` times each, with the same command line: a planner resumes from its
+state file, the map server reads its map again and hears the team's state again on the
+transient-local topics, and the mission goes on. One that exits 0 (it was asked to stop) or 2 (it
+refused its parameters, and would refuse them again) ends the mission, as the sim or a node out of
+restarts do.
 
 The in-process alternative (``--in-process``) is :mod:`stage_planner.bringup.composed_bringup`;
 both start from :func:`stage_planner.bringup.mission.prepare`.
@@ -45,7 +47,8 @@ from stage_msgs_py.node_runner import EXIT_BAD_START
 
 from stage_planner.bringup.mission import (DEFAULT_RESTARTS, PROG, WATCH, Result, finish_result, new_result, prepare,
                                           watch_args)
-from stage_planner.bringup.nodes_spec import (NODE_RUNNER, PLANNER_MODULE, SIM_MODULE, BringupConfig, NodeSpec,
+from stage_planner.bringup.nodes_spec import (MAP_SERVER_MODULE, NODE_RUNNER, PLANNER_MODULE, SIM_MODULE,
+                                              BringupConfig, NodeSpec,
                                               command)
 
 # the line the mission watch prints at the end of the mission
@@ -142,9 +145,10 @@ def lifecycle_up(specs: List[NodeSpec], wait_s: float = LIFECYCLE_WAIT_S) -> Dic
 
 def restartable(spec: NodeSpec, code: int) -> bool:
     """Whether a child that exited with ``code`` before the end of the mission is started again:
-    planners only (their state file lets them resume), and not a deliberate stop (0) or a refusal of
-    their parameters (2), which the same command line would meet again."""
-    return spec.module == PLANNER_MODULE and code not in (0, EXIT_BAD_START)
+    planners (their state file lets them resume) and the map server (it keeps no state the
+    transient-local topics do not give back), not the sim (its episode would start over); and not a
+    deliberate stop (0) or a refusal of their parameters (2), which the same command line would meet again."""
+    return spec.module in (PLANNER_MODULE, MAP_SERVER_MODULE) and code not in (0, EXIT_BAD_START)
 
 
 def run(cfg: BringupConfig, timeout: float, quiet: bool = False, linger_s: float = 1.0,
