@@ -25,8 +25,9 @@ turn). "The first / last robot" are the first / last of the map's scenario:
 * ``sim_sigint`` / ``sim_kill`` -- the sim stopped by SIGINT / SIGKILL after team step 2 (unrecoverable).
 * ``planner_stall`` -- the last robot's planner stopped (SIGSTOP) for 3 wall seconds, then continued:
   a hung process, not a dead one (its teammates hear nothing meanwhile).
-* ``map_server_kill`` -- topo_map's map server SIGKILLed after team step 2 (nothing restarts it): the
-  planners and the sim hold the map already, so the mission must not depend on it.
+* ``map_server_kill`` -- topo_map's map server SIGKILLed after team step 2; bringup restarts it (it
+  keeps no state the transient-local topics do not give back), and the planners and the sim, which
+  hold the map already, go on.
 
 Recorded per mission: bringup's exit code and last line; whether the node sequence of
 ``episode.jsonl`` equals the pure environment's; whether the bag reads back (``read_bag`` repairs a
@@ -90,7 +91,7 @@ class Setup:
         # as the records and the report give them
         self.names = {'map': _rel(map_arg), 'policy': _rel(policy), 'overrides': ' '.join(self.flags)}
         self.topo = load_map(self.map_arg, self.ov if self.ov.any() else None)
-        load_policy_spec(self.policy, self.topo)       # a wrong checkpoint fails here, before any mission
+        self.policy_obj = load_policy_spec(self.policy, self.topo)   # a wrong checkpoint fails here
         self.scenarios = SCENARIOS if self.map_arg == DEFAULT_MAP else []
         self.robots = list(self.topo.robot_names)
         self.edge = list(next(iter(self.topo.vulnerable), self.topo.edges[0]))
@@ -115,9 +116,8 @@ class Setup:
         from sim_bridge.sim_core import SimScenario, load_scenario
         from stage_planner.core.env import Scenario
         from stage_planner.core.rollout import rollout_paths
-        from stage_planner.registry import resolve
         sc = load_scenario(self.scenario(i), self.topo) if self.scenarios else SimScenario(seed=i)
-        paths, _ = rollout_paths(self.topo, resolve(self.policy, self.topo),
+        paths, _ = rollout_paths(self.topo, self.policy_obj,
                                  Scenario(edge_passable=dict(sc.edge_passable), target_start=sc.target_start,
                                           seed=sc.seed), sc.seed)
         return [list(step) for step in zip(*paths)]
