@@ -43,6 +43,16 @@ def episode(out_dir):
     return [[r['robots'][n] for n in ('robot1', 'robot2')] for r in steps], recs
 
 
+def captured_mission(tmp_path, timeout: float, **cfg):
+    """One stage-bringup mission (a process per node) with ``BringupConfig(**cfg)`` that must end
+    captured: ``(robot1/robot2 node sequence, episode records, out dir)``."""
+    out = str(tmp_path / 'out')
+    res = bringup.run(BringupConfig(out_dir=out, **cfg), timeout=timeout, quiet=True, linger_s=0.2)
+    assert res['state'] == 'captured', res
+    seq, recs = episode(out)
+    return seq, recs, out
+
+
 class Team:
     """The node list started as subprocesses (as stage-bringup does), with captured logs."""
 
@@ -368,12 +378,9 @@ def test_real_time_reveal_by_arriving_robot_equals_pure_env(tmp_path, ros_env):
     the node itself. The probe must come with the arrival (the sim probes within the arrival radius),
     and the team's next decision must include it (planners announce an arrival only after its
     probe, teammates wait for the reveal of a node just announced): the run equals the pure env."""
-    out = str(tmp_path / 'out')
-    cfg = BringupConfig(policy='baseline:optimistic', scenario=SCN['passable'], time_scale=1.0, out_dir=out,
-                        with_map_server=False, planner_params=(('probe_timeout_s', 0.15),))
-    res = bringup.run(cfg, timeout=60.0, quiet=True, linger_s=0.2)
-    assert res['state'] == 'captured', res
-    seq, recs = episode(out)
+    seq, recs, out = captured_mission(tmp_path, 60.0, policy='baseline:optimistic', scenario=SCN['passable'],
+                                      time_scale=1.0, with_map_server=False,
+                                      planner_params=(('probe_timeout_s', 0.15),))
     topo = load_map('simple_case')
     assert seq == pure_rollout(topo, load_policy_spec('baseline:optimistic', topo),
                                load_scenario(SCN['passable'], topo), 0)
@@ -394,12 +401,9 @@ def test_two_planners_with_lookahead_agree_with_the_pure_env(tmp_path, ros_env):
     sc = load_scenario(SCN['blocked'], topo)
     want = pure_rollout(topo, load_policy_spec('baseline:optimistic', topo, 4), sc, sc.seed)
     assert want != pure_rollout(topo, load_policy_spec('baseline:optimistic', topo), sc, sc.seed)
-    out = str(tmp_path / 'out')
-    cfg = BringupConfig(policy='baseline:optimistic', scenario=SCN['blocked'], time_scale=10.0, out_dir=out,
-                        with_map_server=False, planner_params=(('lookahead_samples', 4),))
-    res = bringup.run(cfg, timeout=90.0, quiet=True, linger_s=0.2)
-    assert res['state'] == 'captured', res
-    seq, recs = episode(out)
+    seq, recs, _ = captured_mission(tmp_path, 90.0, policy='baseline:optimistic', scenario=SCN['blocked'],
+                                    time_scale=10.0, with_map_server=False,
+                                    planner_params=(('lookahead_samples', 4),))
     assert seq == want
     assert recs[-1]['capture_time'] == len(want) - 1
 

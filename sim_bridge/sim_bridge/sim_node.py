@@ -215,16 +215,16 @@ class SimNode(Node):
         if self.team_deadline is None:
             return True
         missing = [r for r, sub in self.goal_subs.items() if sub.get_publisher_count() == 0]
-        if missing and wall < self.team_deadline:
-            return False
-        if not missing:
-            self.settle_until = wall + self.cfg.team_settle_s if self.settle_until is None else self.settle_until
-            if wall < self.settle_until:
-                return False
         if missing:
+            if wall < self.team_deadline:
+                return False
             self.get_logger().warning(f'no planner connected for {", ".join(missing)} within team_wait_s '
                                       f'{self.cfg.team_wait_s:g} s: the clock starts without it')
         else:
+            if self.settle_until is None:
+                self.settle_until = wall + self.cfg.team_settle_s
+            if wall < self.settle_until:
+                return False
             self.get_logger().info('every robot\'s planner is connected: the clock starts')
         self.team_deadline = None
         return True
