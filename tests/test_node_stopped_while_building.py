@@ -38,3 +38,39 @@ def test_a_constructor_fault_with_the_context_alive_is_raised(ros_env, monkeypat
     mod = _patched(monkeypatch, module, cls, shut_down_first=False)
     with pytest.raises(RuntimeError, match='context is invalid'):
         mod.main(argv)
+
+
+def test_a_second_sigint_during_the_planners_last_words_does_not_cut_them(ros_env, monkeypatch):
+    """A stopped planner (first SIGINT) hit by another SIGINT while it says its last words (a
+    supervisor's stop meeting the node's own exit): last words and destruction both complete, main()
+    returns 0 without a KeyboardInterrupt, and the SIGINT handler before main() is back afterwards."""
+    import os
+    import signal
+    import time
+
+    import rclpy
+    mod = importlib.import_module('stage_planner.ros.planner_node')
+    done = []
+
+    class Stopping:
+        START_ERRORS, PROG, finalized = mod.PlannerNode.START_ERRORS, mod.PlannerNode.PROG, False
+
+        def last_words(self):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)                  # the signal is delivered inside the last words
+            done.append('last_words')
+
+        def destroy_node(self):
+            done.append('destroy_node')
+
+    def first_sigint(*_a, **_kw):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(mod, 'PlannerNode', Stopping)
+    monkeypatch.setattr(rclpy, 'spin_once', first_sigint)
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        assert mod.main(['stage_planner']) == 0
+        assert done == ['last_words', 'destroy_node']
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # main()'s own, restored
+    finally:
+        signal.signal(signal.SIGINT, before)

@@ -17,6 +17,7 @@ STAGE topics, else pass ``kind=``). QoS defaults to :func:`stage_msgs_py.qos.sha
 from __future__ import annotations
 
 import contextlib
+import signal
 from typing import Callable, Iterable, Optional, Tuple, Type, Union
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -166,6 +167,19 @@ def cli_node(name: str, ros_args):
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+@contextlib.contextmanager
+def sigint_ignored():
+    """SIGINT ignored inside the block, the handler before it restored afterwards. A node's last
+    words and its destruction run here: a stop has begun, and a second SIGINT (a supervisor's
+    stop meeting the node's own exit, say after a refused start) would cut them with a
+    KeyboardInterrupt traceback. SIGTERM and SIGKILL still end the process."""
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
 
 
 def stopped_meanwhile() -> bool:

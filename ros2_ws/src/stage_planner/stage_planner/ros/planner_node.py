@@ -56,7 +56,7 @@ from stage_msgs_py import topics
 from stage_msgs_py.health import PERIOD_S as HEALTH_PERIOD_S
 from stage_msgs_py.node_runner import MissionConflict, bad_ros_args, fail
 from stage_msgs_py.qos import command_qos, sensor_qos, shared_state_qos
-from stage_msgs_py.ros import DiagnosticsPublisher, make_publisher, stopped_meanwhile
+from stage_msgs_py.ros import DiagnosticsPublisher, make_publisher, sigint_ignored, stopped_meanwhile
 
 from stage_planner.registry import policy_file
 from stage_planner.runtime.arrival import quaternion_from_yaw, yaw_from_quaternion
@@ -556,10 +556,11 @@ def main(args: Optional[List[str]] = None) -> int:
         if not stopped_meanwhile():
             raise
     finally:
-        if node is not None:
-            node.last_words()
-            node.destroy_node()
-        rclpy.try_shutdown()
+        with sigint_ignored():
+            if node is not None:
+                node.last_words()
+                node.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 
