@@ -98,12 +98,6 @@ class BenchConfig:
             return min(self.lookahead_episodes, self.episodes)
         return self.episodes
 
-    def is_full(self) -> bool:
-        return (sorted(self.maps) == sorted(FULL['maps']) and sorted(self.team_sizes) == FULL['team_sizes']
-                and self.seeds >= FULL['seeds'] and all(self.k(m) >= FULL['episodes'] for m in METHODS)
-                and set(self.methods) == set(METHODS) and self.train_updates is None
-                and self.train_minutes is None and not self.smoke)
-
 
 class UsageError(Exception):
     """A bad flag value (one line)."""
@@ -435,7 +429,7 @@ def write_csv(agg: List[dict], path: str) -> None:
             w.writerow({k: (f'{r[k]:.4f}' if isinstance(r[k], float) else r[k]) for k in keys})
 
 
-def write_png(agg: List[dict], path: str) -> None:
+def write_png(agg: List[dict], path: str, reduced: bool) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -455,9 +449,8 @@ def write_png(agg: List[dict], path: str) -> None:
         ax.set_xticks(sorted({r['team_size'] for r in agg}))
         ax.grid(alpha=0.3)
     axes[0][-1].legend(fontsize=7)
-    if any(r['episodes_per_seed'] < FULL['episodes'] or (r['method'] in LEARNED and (r['seeds'] or 0) < FULL['seeds'])
-           for r in agg):
-        fig.suptitle('REDUCED run (fewer episodes/seeds, minutes of training): see benchmarks.md', fontsize=9)
+    if reduced:
+        fig.suptitle('REDUCED run (see benchmarks.md for what is missing)', fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -730,6 +723,33 @@ def record_eval_in_cards(rows: List[dict]) -> None:
             os.replace(path + '.tmp', path)
 
 
+def reduced_reasons(cfg: BenchConfig, rows: List[dict], agg: List[dict]) -> List[str]:
+    """Why the results on disk are not the full benchmark (empty: they are). Judged from the results
+    kept, not from the invocations that made them: a learned result is kept only when its policy was
+    trained with this run's training config (:func:`is_current`), so what remains to check is that
+    this config is the default recipe and budget, that every (map, N, method) of the full grid has its
+    episodes and seeds, and that every MILP result ran with the default MILP options."""
+    default, why = BenchConfig(), []
+    if (os.path.realpath(cfg.train_config) != os.path.realpath(default.train_config) or cfg.smoke
+            or (cfg.train_updates, cfg.train_minutes, cfg.train_batch) != (None, None, None)):
+        why.append('a training config or budget other than the default recipe')
+    grid = [(m, N, meth) for m in FULL['maps'] for N in FULL['team_sizes'] for meth in METHODS]
+    short = [f'{m} N={N} {LABEL[meth]}' for m, N, meth in grid
+             if not any(a['map'] == m and a['team_size'] == N and a['method'] == meth
+                        and a['episodes_per_seed'] >= FULL['episodes']
+                        and (meth not in LEARNED or (a['seeds'] or 0) >= FULL['seeds']) for a in agg)]
+    if short:
+        why.append(f'{len(short)} of {len(grid)} configurations missing or short of their episodes or seeds ('
+                   + ', '.join(short[:4]) + (', ...' if len(short) > 4 else '') + ')')
+    want = {'horizon': default.milp_horizon, 'time_limit': default.milp_time_limit, 'mip_gap': default.milp_gap}
+    off = [f'{r["map"]} N={r["team_size"]}' for r in rows if r['method'] == 'milp'
+           and any(r.get('milp', {}).get('config', {}).get(k) != v for k, v in want.items())]
+    if off:
+        why.append('MILP options other than h = %d, %g s per solve, gap %g in %s'
+                   % (want['horizon'], want['time_limit'], want['mip_gap'], ', '.join(off)))
+    return why
+
+
 def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: bool = False) -> None:
     stale: List[str] = []
     rows = load_raw(cfg, stale)
@@ -738,23 +758,18 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
     milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
     os.makedirs(cfg.out, exist_ok=True)
     write_csv(agg, os.path.join(cfg.out, 'benchmarks.csv'))
-    write_png(agg, os.path.join(cfg.out, 'benchmarks.png'))
+    reasons = reduced_reasons(cfg, rows, agg)
+    write_png(agg, os.path.join(cfg.out, 'benchmarks.png'), bool(reasons))
     mc = machine()
     cpu_s = sum(r['total_s'] for r in rows)
     maps = sorted({r['map'] for r in agg}, key=lambda m: (FULL['maps'].index(m) if m in FULL['maps'] else 9, m))
     sizes = sorted({r['team_size'] for r in agg})
     present = [m for m in METHODS + DERIVED if any(r['method'] == m for r in agg)]
     L = [f'# Benchmarks: mean capture time vs team size ({", ".join(m.upper() for m in maps)})', '']
-    complete = all(any(a['map'] == m and a['team_size'] == N and a['method'] == meth
-                       and a['episodes_per_seed'] >= FULL['episodes']
-                       and (meth not in LEARNED or (a['seeds'] or 0) >= FULL['seeds']) for a in agg)
-                   for m in FULL['maps'] for N in FULL['team_sizes'] for meth in METHODS)
-    inv_cmds = _invocations(cfg)
-    overridden = any(('--train-minutes' in i['command'] or '--train-updates' in i['command']
-                      or '--smoke' in i['command']) for i in inv_cmds)
-    if not complete or overridden or not cfg.is_full():
+    if reasons:
         L += ['**REDUCED CONFIGURATION** (not the full 2 maps x team sizes 2-5 x 3 seeds x 1,000 episodes run '
-              'with the default training budget): see "Invocations" below for exactly what was run.', '']
+              'with the default training budget and MILP: ' + '; '.join(reasons) + '): see "Invocations" below '
+              'for exactly what was run.', '']
     L += ['Mean capture time in moves (uncaptured episodes count T = %d) +- 95%% CI half-width (normal '
           'approximation; a learned method\'s seeds are pooled and, as they ran the same episodes, the CI '
           'counts each episode once and adds the spread between the seeds\' means). Every method sees the '
@@ -821,7 +836,7 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
           'tight M = b0 Gamma^t; robots as integer arc flows on G_t (identical robots, no permutation '
           'symmetry). No incumbent within the time limit -> greedy optimistic move (counted below).', '']
     milp = [r for r in rows if r['method'] == 'milp' and 'milp' in r]
-    inv = inv_cmds
+    inv = _invocations(cfg)
     learned = [r for r in rows if r['method'] in LEARNED]
     L += ['## Invocations that produced these results (resumable runs add up)', '']
     L += [f'- {i["started_utc"]} UTC: `{i["command"]}`' + (f' ({i["note"]})' if i.get('note') else '')

@@ -687,3 +687,26 @@ def test_fresh_report_reproduces_a_row_only_when_the_lists_agree():
         (line,) = [ln for ln in md.split('## Each policy')[0].splitlines() if ln.startswith('| m | 2 | stage | 2 |')]
         assert line.split(' | ')[8] == word, line
         assert f'{1 if word == "yes" else 0} of 1 rows reproduced' in md
+
+
+def test_reduced_reasons_judge_the_results_kept_not_the_invocations():
+    bench = _load('run_benchmarks')
+    cfg = bench.BenchConfig()
+    milp_cfg = {'horizon': 8, 'time_limit': 1.0, 'mip_gap': 0.1}
+    agg, rows = [], []
+    for m in bench.FULL['maps']:
+        for N in bench.FULL['team_sizes']:
+            for meth in bench.METHODS:
+                agg.append({'map': m, 'team_size': N, 'method': meth, 'episodes_per_seed': 1000,
+                            'seeds': 3 if meth in bench.LEARNED else ''})
+                if meth == 'milp':
+                    rows.append({'map': m, 'team_size': N, 'method': 'milp', 'milp': {'config': dict(milp_cfg)}})
+    assert bench.reduced_reasons(cfg, rows, agg) == []                       # the full grid
+    short = [dict(a, seeds=2) if (a['map'], a['team_size'], a['method']) == ('museum', 4, 'structure_blind') else a
+             for a in agg]
+    why = bench.reduced_reasons(cfg, rows, short)
+    assert len(why) == 1 and '1 of 40 configurations' in why[0] and 'museum N=4 structure-blind' in why[0]
+    rows[0]['milp']['config']['time_limit'] = 0.15
+    why = bench.reduced_reasons(cfg, rows, agg)
+    assert len(why) == 1 and 'MILP options' in why[0] and 'office N=2' in why[0]
+    assert 'training config' in bench.reduced_reasons(bench.BenchConfig(train_minutes=2.5), [], agg)[0]
