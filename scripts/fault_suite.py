@@ -42,7 +42,6 @@ record to run that mission again; records of another map or policy are refused),
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import re
@@ -83,11 +82,10 @@ class Setup:
 
     def __init__(self, map_arg: str, policy: str, overrides=None):
         from stage_planner.runtime.planner_config import load_policy_spec
-        from topo_map.loader import ScenarioOverrides, load_map
+        from topo_map.loader import ScenarioOverrides, load_map, override_flags
         self.map_arg, self.policy = _abs(map_arg), _abs(policy)
         self.ov = overrides or ScenarioOverrides()
-        self.flags = [a for k, v in dataclasses.asdict(self.ov).items() if v is not None
-                      for a in (f'--{k.replace("_", "-")}', str(v))]    # the same overrides for stage-bringup
+        self.flags = override_flags(self.ov)    # the same overrides for stage-bringup
         # as the records and the report give them
         self.names = {'map': _rel(map_arg), 'policy': _rel(policy), 'overrides': ' '.join(self.flags)}
         self.topo = load_map(self.map_arg, self.ov if self.ov.any() else None)

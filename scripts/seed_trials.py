@@ -28,11 +28,8 @@ WITHIN = 0.02   # "at the optimum": within 2 %
 
 
 def overrides(a) -> list:
-    out = []
-    for flag, v in (('--passable-prob', a.passable_prob), ('--num-robots', a.num_robots), ('--horizon', a.horizon)):
-        if v is not None:
-            out += [flag, str(v)]
-    return out
+    from topo_map.loader import overrides_from_args, override_flags
+    return override_flags(overrides_from_args(a))
 
 
 def train_seed(a, seed: int) -> str:

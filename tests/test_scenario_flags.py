@@ -123,3 +123,16 @@ def test_topo_map_import_rmf_applies_the_overrides(tmp_path, capsys):
     assert cli.main(['import-rmf', str(rmf), '--out', str(out), '--passable-prob', '0.3', '--horizon', '12']) == 0
     m = load_map(str(out))
     assert set(m.vulnerable.values()) == {0.3} and m.scenario.horizon == 12
+
+
+@pytest.mark.parametrize('ov', [ScenarioOverrides(), ScenarioOverrides(0.8, None, 30), ScenarioOverrides(None, 4, None),
+                                ScenarioOverrides(0.0, 2, 12)])
+def test_override_flags_parse_back_to_the_same_overrides(ov):
+    """What a tool passes on to another (override_flags) is read back by the shared argument group as
+    the same overrides: nothing is lost or added on the way."""
+    from topo_map.loader import override_flags, overrides_from_args
+    ap = argparse.ArgumentParser()
+    add_override_args(ap)
+    flags = override_flags(ov)
+    assert overrides_from_args(ap.parse_args(flags)) == ov
+    assert len(flags) == 2 * sum(v is not None for v in (ov.passable_prob, ov.num_robots, ov.horizon))

@@ -378,6 +378,13 @@ def overrides_from_args(args: argparse.Namespace) -> ScenarioOverrides:
                              getattr(args, 'horizon', None))
 
 
+def override_flags(ov: ScenarioOverrides) -> List[str]:
+    """The command-line flags of :func:`add_override_args` that give ``ov`` (none for an unset field):
+    a tool that starts another passes its overrides on with these."""
+    return [a for k, v in dataclasses.asdict(ov).items() if v is not None
+            for a in (f'--{k.replace("_", "-")}', str(v))]
+
+
 # ROS parameters cannot be unset: a node spells "as in the map" passable_prob < 0, num_robots 0, horizon 0
 UNSET_PARAMS = {'passable_prob': -1.0, 'num_robots': 0, 'horizon': 0}
 

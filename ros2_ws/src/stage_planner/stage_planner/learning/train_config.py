@@ -11,6 +11,8 @@ import dataclasses
 from dataclasses import asdict, dataclass, fields
 from typing import Optional
 
+from topo_map.loader import ScenarioOverrides, override_flags
+
 ABLATIONS = {
     'none': {},
     'no_bi_scale': {'bi_scale': False},            # per-node MLP encoder, no GAT (encoder.py)
@@ -166,12 +168,7 @@ class TrainConfig:
 
     def map_argv(self) -> list:
         """``--map`` and the scenario-override flags that load this config's map (for commands)."""
-        argv = ['--map', self.map]
-        for flag, v in (('--passable-prob', self.passable_prob), ('--num-robots', self.num_robots),
-                        ('--horizon', self.horizon)):
-            if v is not None:
-                argv += [flag, str(v)]
-        return argv
+        return ['--map', self.map, *override_flags(ScenarioOverrides(self.passable_prob, self.num_robots, self.horizon))]
 
     # ------------------------------------------------------------ construction
     def apply_ablation(self) -> 'TrainConfig':
