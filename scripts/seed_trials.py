@@ -17,7 +17,7 @@ import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 
-from topo_map.loader import add_override_args
+from topo_map.loader import add_override_args, override_flags, overrides_from_args
 
 from stage_planner.core.resources import package_config
 from stage_planner.cli.train import DEFAULT_CONFIG
@@ -28,7 +28,6 @@ WITHIN = 0.02   # "at the optimum": within 2 %
 
 
 def overrides(a) -> list:
-    from topo_map.loader import overrides_from_args, override_flags
     return override_flags(overrides_from_args(a))
 
 
