@@ -327,3 +327,16 @@ def test_actor_lr_after_imitation_scales_both_actor_groups_once_the_weight_is_ze
     tr.update(2)
     assert [g['lr'] for g in tr.opt_a.param_groups] == pytest.approx([3e-5, 1e-4])
     assert [g['lr'] for g in tr.opt_c.param_groups] == [1e-3, 1e-3]               # the critic keeps its rates
+
+
+def test_training_says_what_runs_before_the_milp_demonstrations(simple):
+    """The MILP demonstrations run before the first update (minutes on a large map): train() logs a
+    line before them and one after (rows, solves, cache hits), ahead of any update's line."""
+    from stage_planner.learning.train import train
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=4, updates=1, eval_every=1, eval_episodes=4,
+                      imitation='milp', imitation_demo_episodes=2, milp_horizon=3, critic_warmup=0)
+    lines = []
+    train(cfg, simple, progress=False, log=lines.append)
+    assert lines[0].startswith('stage-train: MILP demonstrations: 2 greedy episodes') and 'h = 3' in lines[0]
+    assert ' demonstration rows from ' in lines[1] and 'MILP solves' in lines[1] and 'wall' in lines[1]
+    assert all('update' not in l for l in lines[:2])

@@ -428,17 +428,26 @@ def train(cfg: TrainConfig, topo, progress: bool = True, log=print) -> dict:
     """Run training; returns ``{'trainer', 'best_state', 'best_eval', 'curve', 'wall_time', 'updates_run',
     'git_commit'}`` (the commit of the code when training started)."""
     limit_threads(max(1, cfg.threads))
-    t0, commit = time.time(), git_commit()     # the code that trains, not the checkout at save time
+    # the wall budget is measured on a clock that a system-time change does not move
+    t0, commit = time.monotonic(), git_commit()     # the code that trains, not the checkout at save time
     with Processes(cfg, topo) as procs:        # workers > 1: the other training processes
         out = _train_loop(cfg, topo, procs.group, t0, progress, log)
-    out['wall_time'] = time.time() - t0
+    out['wall_time'] = time.monotonic() - t0
     out['git_commit'] = commit
     return out
 
 
 def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool, log) -> dict:
     """:func:`train` in process 0 of ``group``: its updates, evaluations and best checkpoint."""
+    if cfg.imitation == 'milp':    # minutes on a large map, before the first update: say what runs
+        log(f'stage-train: MILP demonstrations: {cfg.imitation_demo_episodes} greedy episodes of the '
+            f'receding-horizon MILP (h = {cfg.milp_horizon}, at most {cfg.milp_time_limit:g} s per solve)')
     tr = Trainer(cfg, topo, group)
+    if tr.milp is not None:
+        st = tr.milp.stats
+        log(f'stage-train: {len(tr.demo["teacher"])} demonstration rows from {st.solves} MILP solves '
+            f'({st.cache_hits} states answered from the solution cache)'
+            + (f' in process 0 of {group.world}' if group.world > 1 else '') + f', wall {time.monotonic() - t0:.0f} s')
     eval_seed = cfg.eval_seed()
     curve = []
     best_state, best = None, None
@@ -454,12 +463,12 @@ def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool,
         ev = evaluate(topo, tr.policy(), cfg.eval_episodes, eval_seed, batch=min(cfg.eval_episodes, 1000))
         tr.actor.train()
         curve.append({'update': k, 'episodes': tr.episodes_done, 'mean_capture_time': ev.mean_capture_time,
-                      'ci95': ev.ci95, 'wall_s': time.time() - t0})
+                      'ci95': ev.ci95, 'wall_s': time.monotonic() - t0})
         if best is None or ev.mean_capture_time < best.mean_capture_time - 1e-9:
             best, best_state = ev, copy.deepcopy(tr.actor.state_dict())
         if bar is None:
             log(f'update {k}: episodes {tr.episodes_done}, greedy mean capture time {ev.mean_capture_time:.3f} '
-                f'(capture rate {ev.capture_rate:.3f}), wall {time.time() - t0:.0f} s'
+                f'(capture rate {ev.capture_rate:.3f}), wall {time.monotonic() - t0:.0f} s'
                 + ''.join(f', {name} {last[key]:.3g}' for key, name in
                           (('entropy', 'entropy'), ('adv_std', 'advantage std'), ('critic_loss', 'critic loss'))
                           if key in last))
@@ -470,7 +479,7 @@ def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool,
         log(f'stage-train: {cfg.imitation_pretrain_steps} behaviour-cloning steps x {1 + cfg.dagger_rounds} '
             f'(dagger_rounds {cfg.dagger_rounds}) on {len(tr.demo["teacher"])} demonstration rows '
             + (f'in process 0 of {group.world} ' if group.world > 1 else '')
-            + f'(cross-entropy {ce:.3f}), wall {time.time() - t0:.0f} s')
+            + f'(cross-entropy {ce:.3f}), wall {time.monotonic() - t0:.0f} s')
     do_eval(0)
     k = 0
     for k in range(cfg.updates):
@@ -483,7 +492,7 @@ def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool,
         if bar is not None:
             bar.update(1)
             bar.set_postfix({kk: f'{v:.3g}' for kk, v in st.items() if kk in ('capture_time', 'greedy', 'entropy', 'critic_loss')})
-        if (time.time() - t0) / 60 > cfg.max_minutes:
+        if (time.monotonic() - t0) / 60 > cfg.max_minutes:
             if (k + 1) % cfg.eval_every:
                 do_eval(k + 1)
             log(f'stage-train: stopping after {k + 1} updates (max_minutes={cfg.max_minutes})')
