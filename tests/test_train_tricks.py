@@ -340,3 +340,17 @@ def test_training_says_what_runs_before_the_milp_demonstrations(simple):
     assert lines[0].startswith('stage-train: MILP demonstrations: 2 greedy episodes') and 'h = 3' in lines[0]
     assert ' demonstration rows from ' in lines[1] and 'MILP solves' in lines[1] and 'wall' in lines[1]
     assert all('update' not in l for l in lines[:2])
+
+
+def test_milp_demonstrations_stop_at_their_share_of_the_wall_budget(simple):
+    """Past DEMO_BUDGET_SHARE of max_minutes the demonstration episodes stop at the current team step
+    (after at least one): the rows so far are kept, the cut is recorded and logged, training goes on."""
+    from stage_planner.learning.train import train
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=4, updates=1, eval_every=1, eval_episodes=4, max_minutes=1e-6,
+                      imitation='milp', imitation_demo_episodes=3, milp_horizon=3, critic_warmup=0)
+    lines = []
+    out = train(cfg, simple, progress=False, log=lines.append)
+    tr = out['trainer']
+    assert tr.demo_steps_cut == [1] and len(tr.demo['teacher']) == 3        # every episode's first state
+    assert 'stopped at team step 1 of the episodes: 50 % of max_minutes' in lines[1]
+    assert out['updates_run'] == 1

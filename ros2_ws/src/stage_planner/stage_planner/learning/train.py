@@ -88,6 +88,11 @@ def anchor_kl(anchor_logits: torch.Tensor, logp: torch.Tensor, mask: torch.Tenso
 
 
 # --------------------------------------------------------------------------- trainer
+# the MILP demonstrations may use this share of max_minutes (their cost grows with the map and the
+# team, and they run before the first update); the policy gradient keeps the rest
+DEMO_BUDGET_SHARE = 0.5
+
+
 class Trainer:
     """Holds models, optimisers and the env; :meth:`update` runs one rollout + learning step.
     ``group``: this process's place in a data-parallel run (:mod:`stage_planner.learning.parallel`);
@@ -116,6 +121,8 @@ class Trainer:
         # the MILP is too slow for that, so it labels the states of its own greedy rollouts instead
         self.teacher, self.demo, self.milp = None, None, None
         self.anchor = None           # the frozen cloned actor (anchor_kl), set by pretrain()
+        self.demo_deadline = time.monotonic() + 60.0 * cfg.max_minutes * DEMO_BUDGET_SHARE
+        self.demo_steps_cut = []     # per demonstrations() call: the team step it stopped at, None if complete
         if cfg.imitation == 'milp':
             self.milp = MilpPlanner(topo, MilpConfig(horizon=cfg.milp_horizon, time_limit=cfg.milp_time_limit))
             self.demo = self.demonstrations(self.milp)
@@ -131,18 +138,25 @@ class Trainer:
         """Rows ``[R, ...]`` of the states of ``imitation_demo_episodes`` greedy episodes (real
         captures) driven by ``driver`` (default: the teacher itself; DAgger round ``round_``: the
         actor), each labelled by the teacher: the actor's input tensors plus ``teacher [R, N]``, the
-        teacher's action slots."""
+        teacher's action slots. Past ``demo_deadline`` (a share of ``max_minutes`` from the
+        trainer's start, :data:`DEMO_BUDGET_SHARE`) the episodes stop at the current team step,
+        after at least one; ``demo_steps_cut`` records where."""
         cfg = self.cfg
         env = SearchEnv(self.topo, EnvConfig(batch_size=self._share(cfg.imitation_demo_episodes),
                                              seed=self.seed + 3 + 1000 * round_))
         obs, rows = env.reset(), []
+        cut = None
         while not env.done.all():
+            if rows and time.monotonic() > self.demo_deadline:
+                cut = len(rows)          # the rows so far are valid demonstrations of the early steps
+                break
             live = torch.from_numpy(np.flatnonzero(~env.done))
             a = act_live(teacher, obs, None, True, ~env.done)
             ot = obs_tensors(self._view(obs), cfg.team_distance)
             ot['teacher'] = torch.from_numpy(a)
             rows.append({k: v[live] for k, v in ot.items()})
             obs, _, _, _ = env.step(a if driver is None else driver.act(obs, self.np_rng, greedy=True))
+        self.demo_steps_cut.append(cut)
         return {k: torch.cat([r[k] for r in rows]) for k in rows[0]}
 
     def _view(self, obs):
@@ -445,9 +459,12 @@ def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool,
     tr = Trainer(cfg, topo, group)
     if tr.milp is not None:
         st = tr.milp.stats
+        cut = tr.demo_steps_cut[0]
         log(f'stage-train: {len(tr.demo["teacher"])} demonstration rows from {st.solves} MILP solves '
             f'({st.cache_hits} states answered from the solution cache)'
-            + (f' in process 0 of {group.world}' if group.world > 1 else '') + f', wall {time.monotonic() - t0:.0f} s')
+            + (f' in process 0 of {group.world}' if group.world > 1 else '') + f', wall {time.monotonic() - t0:.0f} s'
+            + (f'; stopped at team step {cut} of the episodes: {100 * DEMO_BUDGET_SHARE:.0f} % of max_minutes '
+               f'= {cfg.max_minutes:g} min used' if cut is not None else ''))
     eval_seed = cfg.eval_seed()
     curve = []
     best_state, best = None, None

@@ -59,7 +59,7 @@ class TrainConfig:
     # ---- budget
     updates: int = 300                # actor/critic update rounds (one rollout batch each)
     batch_episodes: int = 64          # B: episodes rolled out together per update
-    max_minutes: float = 10.0         # stop early (keeping the best checkpoint) after this wall time
+    max_minutes: float = 10.0         # stop early (keeping the best checkpoint) after this wall time (MILP demonstrations: at most half of it)
     threads: int = 1                  # threads of torch and numpy's BLAS (1 leaves the other cores to parallel runs)
     workers: int = 1                  # training processes (data-parallel: each rolls out its share of the batch_episodes,
                                       # gradients summed; learning/parallel.py); 1: this process only
