@@ -90,6 +90,16 @@ def test_smoke_run_writes_report_and_resumes(tmp_path):
             assert f'{ev["mean_capture_time"]:.2f} +- {ev["ci95"]:.2f}' in fmd
             d = ev['mean_capture_time'] - fresh['optimistic:simple_case:n2']['mean_capture_time']
             assert f'| {d:+.2f} |' in fmd
+    # the breakdown by target start: its rows split the first K = 10 episodes (the MILP ran 10)
+    r6 = main_in_process(_load('benchmark_breakdown').main, ['--smoke', '--train-batch', '4', '--out', str(out),
+                                                             '--policies', str(pol)])
+    assert r6.returncode == 0, r6.stderr[-2000:]
+    bmd = (out / 'benchmark_breakdown.md').read_text().split('## simple_case, N = 2')[1]
+    table = [l.split(' | ') for l in bmd.splitlines() if l.startswith('| ') and not l.startswith('| target')]
+    nodes, total = [t for t in table if t[0] != '| all'], next(t for t in table if t[0] == '| all')
+    assert sum(int(t[1]) for t in nodes) == int(total[1]) == 10
+    stage = json.loads((out / 'benchmarks_raw' / 'simple_case_n2_stage_s0.json').read_text())['capture_times'][:10]
+    assert float(total[2]) == pytest.approx(np.mean(stage), abs=0.005)
 
 
 TINY_MAP = """format: stage_topo_map
@@ -710,3 +720,39 @@ def test_reduced_reasons_judge_the_results_kept_not_the_invocations():
     why = bench.reduced_reasons(cfg, rows, agg)
     assert len(why) == 1 and 'MILP options' in why[0] and 'office N=2' in why[0]
     assert 'training config' in bench.reduced_reasons(bench.BenchConfig(train_minutes=2.5), [], agg)[0]
+
+
+def test_episode_list_is_what_the_evaluator_plays(tmp_path):
+    """episode_list: the first K episodes are a prefix of a longer list; the non-vulnerable edges are
+    passable; an episode whose target starts on a robot is captured at t = 0 in evaluate() and no
+    other one is (TINY_MAP with the robot's start in the target prior)."""
+    from topo_map.loader import load_map
+    from stage_planner.core.evaluate import episode_list, evaluate
+    from stage_planner.planners.baselines import BASELINES
+    mp = tmp_path / 'tiny.yaml'
+    mp.write_text(TINY_MAP.replace('target_prior: {3: 0.5, 5: 0.5}', 'target_prior: {1: 0.3, 3: 0.4, 5: 0.3}'))
+    topo = load_map(str(mp))
+    start, passable = episode_list(topo, 60, 7, 25)
+    s2, p2 = episode_list(topo, 30, 7, 25)
+    vul = topo.vulnerable_mask()
+    assert start.shape == (60,) and passable.shape == (60, len(vul))
+    assert (s2 == start[:30]).all() and (p2 == passable[:30]).all()
+    assert passable[:, ~vul].all() and not passable[:, vul].all()
+    res = evaluate(topo, BASELINES['optimistic'](), 60, 7, 25)
+    on_robot = np.isin(start, topo.robot_start_indices())
+    assert 0 < on_robot.sum() < 60 and ((res.capture_times == 0) == on_robot).all()
+
+
+@pytest.mark.parametrize('args, needle', [(['--episodes', 'x'], "--episodes: invalid int value: 'x'"),
+                                          (['--out', 'NOWHERE'], 'no benchmark results in'),
+                                          (['--out', 'PLANNERS_ONLY'], 'has both STAGE and MILP results')])
+def test_breakdown_bad_input_is_one_line_exit_2(tmp_path, args, needle):
+    raw = tmp_path / 'planners' / 'benchmarks_raw'
+    raw.mkdir(parents=True)
+    row = {'map': 'office', 'team_size': 2, 'method': 'optimistic', 'seed': None, 'episodes': 2,
+           'capture_times': [10, 30], 'capture_rate': 0.5, 'mean_capture_time': 20.0, 'total_s': 1.0}
+    (raw / 'office_n2_optimistic.json').write_text(json.dumps(row))
+    args = [{'NOWHERE': str(tmp_path / 'none'), 'PLANNERS_ONLY': str(tmp_path / 'planners')}.get(a, a) for a in args]
+    r = main_in_process(_load('benchmark_breakdown').main, args)
+    assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / 'planners' / 'benchmark_breakdown.md').exists()

@@ -43,11 +43,9 @@ def evaluate(topo: TopoMap, policy: Policy, episodes: int = 1000, seed: int = 0,
         raise ValueError(f'{episodes} episodes in batches of {B} need {n_batches} batches (max {MAX_BATCHES}): '
                          f'raise batch')
     t0 = time.perf_counter()
-    env = SearchEnv(topo, EnvConfig(batch_size=B, seed=int(seed), swap_capture=swap_capture))
     rng = np.random.default_rng(int(seed) + 1)
     times, caps = [], []
-    for j in range(n_batches):
-        obs = env.reset(Scenario(seed=episode_seed(seed, j)))
+    for env, obs in _episode_batches(topo, n_batches, seed, B, swap_capture):
         while not env.done.all():
             obs, _, _, _ = env.step(act_live(policy, obs, rng, greedy, ~env.done))
         times.append(env.capture_time.copy())
@@ -57,6 +55,24 @@ def evaluate(topo: TopoMap, policy: Policy, episodes: int = 1000, seed: int = 0,
     mean, half = mean_ci95(ct)
     return EvalResult(mean_capture_time=mean, ci95=half, capture_rate=float(cap.mean()), episodes=int(episodes),
                       seconds=time.perf_counter() - t0, capture_times=ct, captured=cap)
+
+
+def _episode_batches(topo: TopoMap, n_batches: int, seed: int, batch: int, swap_capture: bool = False):
+    """``(env, obs)`` after the reset of each batch of the list: one env, reset per batch."""
+    env = SearchEnv(topo, EnvConfig(batch_size=int(batch), seed=int(seed), swap_capture=swap_capture))
+    for j in range(n_batches):
+        yield env, env.reset(Scenario(seed=episode_seed(seed, j)))
+
+
+def episode_list(topo: TopoMap, episodes: int, seed: int, batch: int = DEFAULT_BATCH):
+    """What the first ``episodes`` episodes of the list ``(seed, batch)`` start from, as
+    :func:`evaluate` plays them: ``target_start [K]`` node indices and ``passable [K, E]`` bool, the
+    true status of every edge."""
+    starts, passable = [], []
+    for env, _ in _episode_batches(topo, -(-int(episodes) // int(batch)), seed, batch):
+        starts.append(env.target.copy())
+        passable.append(env.truth.copy())
+    return np.concatenate(starts)[:episodes], np.concatenate(passable)[:episodes].astype(bool)
 
 
 def eval_command(map_args: Sequence[str], who: Sequence[str], episodes: int, seed: int, batch: int) -> str:
