@@ -756,3 +756,28 @@ def test_breakdown_bad_input_is_one_line_exit_2(tmp_path, args, needle):
     r = main_in_process(_load('benchmark_breakdown').main, args)
     assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / 'planners' / 'benchmark_breakdown.md').exists()
+
+
+def test_move_reversals_counts_on_the_evaluators_episodes(tmp_path):
+    """move_reversals.py plays the evaluator's list: the optimistic planner's mean capture time there
+    is evaluate()'s on the same episodes; a rerun reads its JSON instead of playing again; a bad flag
+    is one line, exit 2, nothing written."""
+    mr = _load('move_reversals')
+    out = tmp_path / 'mr.md'
+    args = ['--maps', 'simple_case', '--team-sizes', '2', '--episodes', '60', '--policies', str(tmp_path), '--out', str(out)]
+    r = main_in_process(mr.main, args)
+    assert r.returncode == 0, r.stderr[-2000:]
+    runs = json.loads((tmp_path / 'mr.json').read_text())
+    opt = runs['simple_case|2|baseline:optimistic|60']
+    from stage_planner.core.evaluate import evaluate
+    from stage_planner.planners.baselines import BASELINES
+    from topo_map.loader import ScenarioOverrides, load_map
+    ev = evaluate(load_map('simple_case', ScenarioOverrides(num_robots=2, horizon=30)), BASELINES['optimistic'](), 60, 7, 50)
+    assert opt['mean_capture_time'] == pytest.approx(ev.mean_capture_time)
+    assert 0 <= opt['reversals'] <= opt['moves'] and opt['moves'] > 0
+    assert '| simple_case | 2 | baseline:optimistic |' in out.read_text()
+    again = main_in_process(mr.main, args)
+    assert again.returncode == 0 and 'reversed' not in again.stderr            # nothing played again
+    bad = main_in_process(mr.main, ['--episodes', '0', '--out', str(tmp_path / 'bad.md')])
+    assert bad.returncode == 2 and bad.stderr.count('\n') == 1 and '--episodes must be >= 1' in bad.stderr
+    assert not (tmp_path / 'bad.md').exists()
