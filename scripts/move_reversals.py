@@ -107,7 +107,9 @@ def main(argv=None) -> int:
          f'Written by `{cmd}`; machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, '
          f'Python {platform.python_version()}. The first {a.episodes} episodes of the benchmark\'s list (eval '
          f'seed {EVAL_SEED}, batches of {EVAL_BATCH}, T = {HORIZON}), greedy. "moves": robot moves that follow a '
-         'move; "reversed": those that go back to the node left one step before.', '',
+         'move; "reversed": those that go back to the node left one step before. The MILP stops each solve '
+         'at 1 s with its incumbent, so its moves and mean depend on how loaded the machine was (benchmarks.md '
+         'has its benchmark run); the others are deterministic.', '',
          '| map | N | method | reversed / moves | share | mean capture time |', '|---|---|---|---|---|---|']
     for r in sorted(done.values(), key=lambda r: (r['map'], r['team_size'], r['method'])):
         if r['episodes'] == a.episodes and (r['map'], r['team_size']) in {
