@@ -80,7 +80,8 @@ def main(argv=None) -> int:
         print(f'benchmark_breakdown.py: error: no configuration in {raw} has both STAGE and MILP results',
               file=sys.stderr)
         return 2
-    command = 'python scripts/benchmark_breakdown.py' + ''.join(f' {a}' for a in (argv if argv is not None else sys.argv[1:]))
+    from stage_planner.core.machine import invocation
+    command = invocation('benchmark_breakdown.py', argv)
     L = ['# Benchmark breakdown: STAGE against the MILP by the target\'s start', '',
          f'Written by `{command}` from `{os.path.relpath(raw, rb.REPO)}` (the rows of benchmarks.md; no '
          'policy is run). Each episode\'s target start is regenerated from the shared list (the eval '

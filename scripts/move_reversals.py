@@ -19,7 +19,6 @@ import argparse
 import glob
 import json
 import os
-import platform
 import sys
 import time
 from typing import Dict, List
@@ -102,10 +101,10 @@ def main(argv=None) -> int:
             with open(jpath + '.tmp', 'w') as f:
                 json.dump(done, f, indent=1)
             os.replace(jpath + '.tmp', jpath)
-    cmd = 'python scripts/move_reversals.py' + ''.join(f' {x}' for x in (argv if argv is not None else sys.argv[1:]))
+    from stage_planner.core.machine import describe, git_commit, invocation
     L = ['# Move reversals (A -> B -> A) on the benchmark\'s episodes', '',
-         f'Written by `{cmd}`; machine: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, '
-         f'Python {platform.python_version()}. The first {a.episodes} episodes of the benchmark\'s list (eval '
+         f'Written by `{invocation("move_reversals.py", argv)}` (commit {git_commit(REPO)[:12]}); machine: '
+         f'{describe()}; the runs in the JSON took {sum(r["seconds"] for r in done.values()):.0f} s. The first {a.episodes} episodes of the benchmark\'s list (eval '
          f'seed {EVAL_SEED}, batches of {EVAL_BATCH}, T = {HORIZON}), greedy. "moves": robot moves that follow a '
          'move; "reversed": those that go back to the node left one step before. The MILP stops each solve '
          'at 1 s with its incumbent, so its moves and mean depend on how loaded the machine was (benchmarks.md '

@@ -39,7 +39,7 @@ def git_commit(where: str = '') -> str:
 def invocation(script: str, argv=None) -> str:
     """The command line that ran ``scripts/<script>`` (``argv``: its arguments, default ``sys.argv[1:]``),
     as a report quotes it."""
-    return f'python scripts/{script} ' + ' '.join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    return ' '.join(['python', f'scripts/{script}'] + [shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)])
 
 
 def limit_threads(n: int) -> None:
