@@ -25,19 +25,23 @@ from typing import Dict, List
 
 import numpy as np
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-EVAL_SEED, EVAL_BATCH, HORIZON = 7, 50, 30       # the benchmark's episode list (run_benchmarks.BenchConfig)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))   # run_benchmarks, beside this script
+import run_benchmarks as rb  # noqa: E402
+
+REPO = rb.REPO
+_BENCH = rb.BenchConfig()         # the benchmark's episode list: its eval seed, batch and horizon
+EVAL_SEED, EVAL_BATCH, HORIZON = _BENCH.eval_seed, _BENCH.eval_batch, _BENCH.horizon
 
 
 def reversals(topo, policy, episodes: int, seed: int = EVAL_SEED, batch: int = EVAL_BATCH) -> Dict[str, float]:
     """Moves following a move, how many of them go back to the node left one step before, and the
     mean capture time, over the first ``episodes`` of the list ``(seed, batch)`` (as evaluate()
     plays them: same resets, policy rng ``default_rng(seed + 1)``)."""
-    from stage_planner.core.evaluate import _episode_batches
+    from stage_planner.core.evaluate import episode_batches
     from stage_planner.core.policy import act_live
     rng = np.random.default_rng(seed + 1)
     moves, back, times = [], [], []           # per episode
-    for env, obs in _episode_batches(topo, -(-episodes // batch), seed, batch):
+    for env, obs in episode_batches(topo, -(-episodes // batch), seed, batch):
         hist = [env.knowledge.positions.copy()]          # [B, N] per step; -1 once an episode is over
         while not env.done.all():
             live = ~env.done
@@ -71,11 +75,10 @@ def parse_args(argv=None):
 
 
 def main(argv=None) -> int:
-    from topo_map.loader import MapError, ScenarioOverrides, load_map
+    from topo_map.loader import MapError
     try:
         a = parse_args(argv)
-        topos = {(m, N): load_map(m, ScenarioOverrides(num_robots=N, horizon=HORIZON))
-                 for m in a.maps for N in a.team_sizes}
+        topos = {(m, N): rb.topo_for(m, N, HORIZON) for m in a.maps for N in a.team_sizes}
     except (ValueError, MapError) as e:
         print(f'move_reversals.py: error: {e}', file=sys.stderr)
         return 2

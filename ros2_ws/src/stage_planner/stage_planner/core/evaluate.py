@@ -45,7 +45,7 @@ def evaluate(topo: TopoMap, policy: Policy, episodes: int = 1000, seed: int = 0,
     t0 = time.perf_counter()
     rng = np.random.default_rng(int(seed) + 1)
     times, caps = [], []
-    for env, obs in _episode_batches(topo, n_batches, seed, B, swap_capture):
+    for env, obs in episode_batches(topo, n_batches, seed, B, swap_capture):
         while not env.done.all():
             obs, _, _, _ = env.step(act_live(policy, obs, rng, greedy, ~env.done))
         times.append(env.capture_time.copy())
@@ -57,7 +57,7 @@ def evaluate(topo: TopoMap, policy: Policy, episodes: int = 1000, seed: int = 0,
                       seconds=time.perf_counter() - t0, capture_times=ct, captured=cap)
 
 
-def _episode_batches(topo: TopoMap, n_batches: int, seed: int, batch: int, swap_capture: bool = False):
+def episode_batches(topo: TopoMap, n_batches: int, seed: int, batch: int, swap_capture: bool = False):
     """``(env, obs)`` after the reset of each batch of the list: one env, reset per batch."""
     env = SearchEnv(topo, EnvConfig(batch_size=int(batch), seed=int(seed), swap_capture=swap_capture))
     for j in range(n_batches):
@@ -69,7 +69,7 @@ def episode_list(topo: TopoMap, episodes: int, seed: int, batch: int = DEFAULT_B
     :func:`evaluate` plays them: ``target_start [K]`` node indices and ``passable [K, E]`` bool, the
     true status of every edge."""
     starts, passable = [], []
-    for env, _ in _episode_batches(topo, -(-int(episodes) // int(batch)), seed, batch):
+    for env, _ in episode_batches(topo, -(-int(episodes) // int(batch)), seed, batch):
         starts.append(env.target.copy())
         passable.append(env.truth.copy())
     return np.concatenate(starts)[:episodes], np.concatenate(passable)[:episodes].astype(bool)
