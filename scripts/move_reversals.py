@@ -38,15 +38,13 @@ def reversals(topo, policy, episodes: int, seed: int = EVAL_SEED, batch: int = E
     mean capture time, over the first ``episodes`` of the list ``(seed, batch)`` (as evaluate()
     plays them: same resets, policy rng ``default_rng(seed + 1)``)."""
     from stage_planner.core.evaluate import episode_batches
-    from stage_planner.core.policy import act_live
+    from stage_planner.core.policy import play_out
     rng = np.random.default_rng(seed + 1)
     moves, back, times = [], [], []           # per episode
     for env, obs in episode_batches(topo, -(-episodes // batch), seed, batch):
         hist = [env.knowledge.positions.copy()]          # [B, N] per step; -1 once an episode is over
-        while not env.done.all():
-            live = ~env.done
-            obs, _, _, _ = env.step(act_live(policy, obs, rng, True, live))
-            hist.append(np.where(live[:, None], env.knowledge.positions, -1))
+        play_out(env, obs, policy, rng, True,
+                 lambda env, live: hist.append(np.where(live[:, None], env.knowledge.positions, -1)))
         h = np.stack(hist)                                # [t, B, N]
         on = (h[2:] >= 0) & (h[1:-1] >= 0)
         moved = on & (h[2:] != h[1:-1]) & (h[1:-1] != h[:-2])

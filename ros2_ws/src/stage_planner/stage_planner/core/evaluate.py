@@ -19,7 +19,7 @@ import numpy as np
 from topo_map.map_model import TopoMap
 
 from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
-from stage_planner.core.policy import Policy, act_live
+from stage_planner.core.policy import Policy, play_out
 from stage_planner.core.stats import EvalResult, mean_ci95
 
 DEFAULT_BATCH = 1000
@@ -46,8 +46,7 @@ def evaluate(topo: TopoMap, policy: Policy, episodes: int = 1000, seed: int = 0,
     rng = np.random.default_rng(int(seed) + 1)
     times, caps = [], []
     for env, obs in episode_batches(topo, n_batches, seed, B, swap_capture):
-        while not env.done.all():
-            obs, _, _, _ = env.step(act_live(policy, obs, rng, greedy, ~env.done))
+        play_out(env, obs, policy, rng, greedy)
         times.append(env.capture_time.copy())
         caps.append(env.captured.copy())
     ct = np.concatenate(times)[:episodes]

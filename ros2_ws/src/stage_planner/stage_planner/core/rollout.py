@@ -31,7 +31,7 @@ from topo_map.map_model import TopoMap, edge_key
 
 from stage_planner.core.env import EnvConfig, Scenario, SearchEnv
 from stage_planner.core.observation import Obs
-from stage_planner.core.policy import Policy, act_live
+from stage_planner.core.policy import Policy, play_out
 
 Edge = Tuple[int, int]
 
@@ -50,10 +50,11 @@ class Rollout:
 def record(env: SearchEnv, obs: Obs, policy: Policy, rng: np.random.Generator, greedy: bool = True) -> Rollout:
     """Step ``env`` (just reset; ``obs`` its observation) with ``policy`` until every episode is done."""
     pos, tgt = [env.knowledge.positions.copy()], [env.target.copy()]
-    while not env.done.all():
-        obs, _, _, _ = env.step(act_live(policy, obs, rng, greedy, ~env.done))
+
+    def keep(env, _live):
         pos.append(env.knowledge.positions.copy())
         tgt.append(env.target.copy())
+    play_out(env, obs, policy, rng, greedy, keep)
     ids = np.asarray(env.topo.node_ids)
     P, G = ids[np.stack(pos)], ids[np.stack(tgt)]            # [steps+1, B, N], [steps+1, B]
     ends = env.capture_time.astype(np.int64) + 1
