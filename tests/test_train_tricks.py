@@ -354,3 +354,17 @@ def test_milp_demonstrations_stop_at_their_share_of_the_wall_budget(simple):
     assert tr.demo_steps_cut == [1] and len(tr.demo['teacher']) == 3        # every episode's first state
     assert 'stopped at team step 1 of the episodes: 50 % of max_minutes' in lines[1]
     assert out['updates_run'] == 1
+
+
+def test_dagger_rounds_cut_by_the_wall_budget_are_logged(simple):
+    """A DAgger round's demonstrations past the budget share stop like the first set's, and the
+    cloning log line names each round that was cut."""
+    from stage_planner.learning.train import train
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=4, updates=1, eval_every=1, eval_episodes=4, max_minutes=1e-6,
+                      imitation='milp', imitation_demo_episodes=3, milp_horizon=3, critic_warmup=0,
+                      imitation_pretrain_steps=2, dagger_rounds=2)
+    lines = []
+    out = train(cfg, simple, progress=False, log=lines.append)
+    assert out['trainer'].demo_steps_cut == [1, 1, 1]
+    cloning = next(l for l in lines if 'behaviour-cloning steps' in l)
+    assert 'DAgger round 1: stopped at team step 1' in cloning and 'DAgger round 2: stopped at team step 1' in cloning

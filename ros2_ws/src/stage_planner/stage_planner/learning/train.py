@@ -451,6 +451,11 @@ def train(cfg: TrainConfig, topo, progress: bool = True, log=print) -> dict:
     return out
 
 
+def _cut_text(cut: int, cfg: TrainConfig) -> str:
+    return (f'stopped at team step {cut} of the episodes: {100 * DEMO_BUDGET_SHARE:.0f} % of max_minutes '
+            f'= {cfg.max_minutes:g} min used')
+
+
 def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool, log) -> dict:
     """:func:`train` in process 0 of ``group``: its updates, evaluations and best checkpoint."""
     if cfg.imitation == 'milp':    # minutes on a large map, before the first update: say what runs
@@ -463,8 +468,7 @@ def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool,
         log(f'stage-train: {len(tr.demo["teacher"])} demonstration rows from {st.solves} MILP solves '
             f'({st.cache_hits} states answered from the solution cache)'
             + (f' in process 0 of {group.world}' if group.world > 1 else '') + f', wall {time.monotonic() - t0:.0f} s'
-            + (f'; stopped at team step {cut} of the episodes: {100 * DEMO_BUDGET_SHARE:.0f} % of max_minutes '
-               f'= {cfg.max_minutes:g} min used' if cut is not None else ''))
+            + (f'; {_cut_text(cut, cfg)}' if cut is not None else ''))
     eval_seed = cfg.eval_seed()
     curve = []
     best_state, best = None, None
@@ -496,7 +500,9 @@ def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool,
         log(f'stage-train: {cfg.imitation_pretrain_steps} behaviour-cloning steps x {1 + cfg.dagger_rounds} '
             f'(dagger_rounds {cfg.dagger_rounds}) on {len(tr.demo["teacher"])} demonstration rows '
             + (f'in process 0 of {group.world} ' if group.world > 1 else '')
-            + f'(cross-entropy {ce:.3f}), wall {time.monotonic() - t0:.0f} s')
+            + f'(cross-entropy {ce:.3f}), wall {time.monotonic() - t0:.0f} s'
+            + ''.join(f'; DAgger round {r}: {_cut_text(c, cfg)}'
+                      for r, c in enumerate(tr.demo_steps_cut[1:], 1) if c is not None))
     do_eval(0)
     k = 0
     for k in range(cfg.updates):
