@@ -781,3 +781,20 @@ def test_move_reversals_counts_on_the_evaluators_episodes(tmp_path):
     bad = main_in_process(mr.main, ['--episodes', '0', '--out', str(tmp_path / 'bad.md')])
     assert bad.returncode == 2 and bad.stderr.count('\n') == 1 and '--episodes must be >= 1' in bad.stderr
     assert not (tmp_path / 'bad.md').exists()
+
+
+BC_CEILING_BAD = [
+    (['--map', 'simple_case', '--steps', '-1'], '--steps must be >= 0'),
+    (['--map', 'simple_case', '--eval-every', '0'], '--eval-every must be >= 1'),
+    (['--map', 'simple_case', '--lr', '0'], '--lr must be > 0'),
+    (['--map', 'no_such_map'], 'no_such_map'),
+    (['--map', 'simple_case', '--num-robots', '0'], 'num'),
+    (['--map', 'simple_case', '--bogus'], '--bogus'),
+]
+
+
+@pytest.mark.parametrize('args,needle', BC_CEILING_BAD)
+def test_bc_ceiling_bad_flags_one_line(args, needle, tmp_path):
+    out = tmp_path / 'rec.json'
+    _check_bench_speed_bad_flag(_run_in_process('bc_ceiling.py', *args, '--out', str(out)), needle)
+    assert not out.exists()
