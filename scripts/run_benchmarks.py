@@ -280,7 +280,7 @@ def train_learned(cfg: BenchConfig, topo, map_name: str, method: str, seed: int,
     """Train one learned policy with the library trainer and save it with its model card."""
     import torch
     from stage_planner.learning.checkpoint import save_policy
-    from stage_planner.learning.train import train
+    from stage_planner.learning.train import card_extra, train
     tc = learned_config(cfg, map_name, method, seed)
     torch.manual_seed(seed)
     res = train(tc, topo, progress=False, log=lambda s: None)
@@ -288,9 +288,8 @@ def train_learned(cfg: BenchConfig, topo, map_name: str, method: str, seed: int,
     os.makedirs(os.path.dirname(path), exist_ok=True)
     save_policy(path, tr.actor, topo, tc, structure_blind=tc.structure_blind, wall_time_s=res['wall_time'],
                 eval_result=None, curve=res['curve'],
-                extra={'updates_run': res['updates_run'], 'episodes_trained': tr.episodes_done,
-                       'trained_by': 'scripts/run_benchmarks.py', 'team_size': len(topo.scenario.robots),
-                       'git_commit': res['git_commit']})
+                extra={**card_extra(res), 'trained_by': 'scripts/run_benchmarks.py',
+                       'team_size': len(topo.scenario.robots)})
     return {'updates_run': res['updates_run'], 'episodes_trained': tr.episodes_done,
             'train_wall_s': res['wall_time']}
 

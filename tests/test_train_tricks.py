@@ -336,10 +336,24 @@ def test_training_says_what_runs_before_the_milp_demonstrations(simple):
     cfg = TrainConfig(passable_prob=0.5, batch_episodes=4, updates=1, eval_every=1, eval_episodes=4,
                       imitation='milp', imitation_demo_episodes=2, milp_horizon=3, critic_warmup=0)
     lines = []
-    train(cfg, simple, progress=False, log=lines.append)
+    out = train(cfg, simple, progress=False, log=lines.append)
     assert lines[0].startswith('stage-train: MILP demonstrations: 2 greedy episodes') and 'h = 3' in lines[0]
     assert ' demonstration rows from ' in lines[1] and 'MILP solves' in lines[1] and 'wall' in lines[1]
     assert all('update' not in l for l in lines[:2])
+    # the teacher's solves stop at a wall-clock limit: the log and the card say how many did
+    st = out['trainer'].milp.stats
+    assert f'{st.time_limited} solves stopped at the 1 s limit, {st.fallbacks} without an incumbent' in lines[1]
+    from stage_planner.learning.train import card_extra
+    teacher = card_extra(out)['teacher']
+    assert teacher['rows'] == len(out['trainer'].demo['teacher']) and teacher['solves'] == st.solves > 0
+    assert teacher['steps_cut'] == [None] and {'time_limited', 'fallbacks', 'cache_hits'} <= set(teacher)
+
+
+def test_a_trainer_without_milp_demonstrations_keeps_no_teacher_record(simple):
+    from stage_planner.learning.train import card_extra, train
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=4, updates=1, eval_every=1, eval_episodes=4, critic_warmup=0)
+    out = train(cfg, simple, progress=False, log=lambda s: None)
+    assert 'teacher' not in card_extra(out) and card_extra(out)['updates_run'] == 1
 
 
 def test_milp_demonstrations_stop_at_their_share_of_the_wall_budget(simple):

@@ -148,7 +148,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         return fail('stage-train', str(e))
     # torch only from here on: a bad flag or map is refused without it
     from stage_planner.learning.checkpoint import save_policy
-    from stage_planner.learning.train import train
+    from stage_planner.learning.train import card_extra, train
     print('stage-train config: ' + ', '.join(f'{k}={v}' for k, v in cfg.to_dict().items()), file=sys.stderr)
     print(f'stage-train derived: total_episodes={cfg.total_episodes()}, beta {cfg.beta(0):.4g} -> '
           f'{cfg.beta(cfg.updates):.4g}', file=sys.stderr)
@@ -163,8 +163,7 @@ def main(argv: Optional[List[str]] = None) -> int:
     fe['exact_optimum'] = opt
     save_policy(args.out, tr.actor, topo, cfg, structure_blind=cfg.structure_blind,
                 wall_time_s=res['wall_time'], eval_result=fe, curve=res['curve'],
-                extra={'updates_run': res['updates_run'], 'episodes_trained': tr.episodes_done,
-                       'best_periodic_eval': res['best_eval'].to_dict(), 'git_commit': res['git_commit']})
+                extra={**card_extra(res), 'best_periodic_eval': res['best_eval'].to_dict()})
     title = f'{topo.name} p={cfg.passable_prob} ablation={cfg.ablation} seed={cfg.seed}'
     write_curve(res['curve'], args.out[:-3], title, opt)
     print(f'stage-train: wrote {args.out} (+ .json, .curve.csv, .curve.png); greedy mean capture time '

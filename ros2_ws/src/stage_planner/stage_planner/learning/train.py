@@ -465,8 +465,10 @@ def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool,
     if tr.milp is not None:
         st = tr.milp.stats
         cut = tr.demo_steps_cut[0]
+        # the solves stop at a wall-clock limit: on a loaded machine the teacher is weaker, and this says so
         log(f'stage-train: {len(tr.demo["teacher"])} demonstration rows from {st.solves} MILP solves '
-            f'({st.cache_hits} states answered from the solution cache)'
+            f'({st.cache_hits} states answered from the solution cache; {st.time_limited} solves stopped at the '
+            f'{cfg.milp_time_limit:g} s limit, {st.fallbacks} without an incumbent)'
             + (f' in process 0 of {group.world}' if group.world > 1 else '') + f', wall {time.monotonic() - t0:.0f} s'
             + (f'; {_cut_text(cut, cfg)}' if cut is not None else ''))
     eval_seed = cfg.eval_seed()
@@ -525,3 +527,25 @@ def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool,
     group.finish(tr.actor, tr.critic)          # the other processes stop; their models must equal ours
     tr.actor.load_state_dict(best_state)
     return {'trainer': tr, 'best_state': best_state, 'best_eval': best, 'curve': curve, 'updates_run': k + 1}
+
+
+def teacher_record(tr: Trainer) -> Optional[dict]:
+    """What a model card keeps of the MILP teacher's demonstrations (None without them): rows, solves,
+    cache hits, solves stopped at the time limit, fallbacks (no incumbent), seconds solving, and where
+    the wall budget cut each set (:meth:`Trainer.demonstrations`)."""
+    if tr.milp is None:
+        return None
+    st = tr.milp.stats
+    return {'rows': int(len(tr.demo['teacher'])), 'solves': st.solves, 'cache_hits': st.cache_hits,
+            'time_limited': st.time_limited, 'fallbacks': st.fallbacks, 'solve_seconds': round(st.seconds, 1),
+            'steps_cut': list(tr.demo_steps_cut)}
+
+
+def card_extra(res: dict) -> dict:
+    """The model-card fields of a :func:`train` result that every caller stores."""
+    tr = res['trainer']
+    out = {'updates_run': res['updates_run'], 'episodes_trained': tr.episodes_done, 'git_commit': res['git_commit']}
+    teacher = teacher_record(tr)
+    if teacher is not None:
+        out['teacher'] = teacher
+    return out
