@@ -20,7 +20,7 @@ from topo_map.loader import MapError, ScenarioOverrides, load_map
 
 from stage_planner.core.resources import package_config
 from stage_planner.core.evaluate import evaluate
-from stage_planner.learning.train import Trainer
+from stage_planner.learning.train import Trainer, teacher_record
 from stage_planner.learning.train_config import TrainConfig
 
 
@@ -31,6 +31,8 @@ def main(argv=None) -> int:
     ap.add_argument('--steps', type=int, default=2000, help='cross-entropy steps')
     ap.add_argument('--rows', type=int, default=512, help='demonstration rows per step')
     ap.add_argument('--lr', type=float, default=None, help='actor learning rate (default: the recipe\'s)')
+    ap.add_argument('--demo-episodes', type=int, default=None,
+                    help="the MILP's demonstration episodes (default: the recipe's imitation_demo_episodes)")
     ap.add_argument('--eval-every', type=int, default=250)
     ap.add_argument('--episodes', type=int, default=1000, help='benchmark-list episodes per evaluation')
     ap.add_argument('--eval-seed', type=int, default=7,
@@ -51,7 +53,8 @@ def main(argv=None) -> int:
             raise ValueError(f'--lr must be > 0, got {a.lr}')
         cfg = TrainConfig.from_yaml(package_config('train_default.yaml'))
         over = {'map': a.map, 'num_robots': a.num_robots, 'seed': a.seed, 'imitation_rows': a.rows,
-                'milp_horizon': a.milp_horizon, 'milp_time_limit': a.milp_time_limit}
+                'milp_horizon': a.milp_horizon, 'milp_time_limit': a.milp_time_limit,
+                'imitation_demo_episodes': a.demo_episodes}
         cfg = TrainConfig.from_dict({k: v for k, v in over.items() if v is not None}, cfg).validate()
         topo = load_map(cfg.map, ScenarioOverrides(None, cfg.num_robots, None))
     except (ValueError, MapError) as e:
@@ -64,8 +67,9 @@ def main(argv=None) -> int:
         for g in tr.opt_a.param_groups:
             g['lr'] = a.lr
     rows = len(tr.demo['teacher'])
-    print(f'demonstrations: {rows} rows in {time.time() - t0:.0f} s; evaluation list seed {a.eval_seed} '
-          f'(the training\'s own: {cfg.eval_seed()})', file=sys.stderr)
+    teacher = teacher_record(tr)
+    print(f'demonstrations: {rows} rows in {time.time() - t0:.0f} s ({json.dumps(teacher)}); evaluation list '
+          f'seed {a.eval_seed} (the training\'s own: {cfg.eval_seed()})', file=sys.stderr)
     curve = []
     for k in range(a.steps + 1):
         if k % a.eval_every == 0:
@@ -79,7 +83,7 @@ def main(argv=None) -> int:
             print(json.dumps(curve[-1]), file=sys.stderr)
             rec = {'command': 'python scripts/bc_ceiling.py ' + ' '.join(argv or sys.argv[1:]),
                    'map': topo.name, 'num_robots': len(topo.scenario.robots), 'demo_rows': rows,
-                   'eval_seed': a.eval_seed, 'milp_horizon': cfg.milp_horizon, 'milp_time_limit': cfg.milp_time_limit, 'curve': curve}
+                   'teacher': teacher, 'eval_seed': a.eval_seed, 'milp_horizon': cfg.milp_horizon, 'milp_time_limit': cfg.milp_time_limit, 'curve': curve}
             with open(a.out, 'w') as f:     # after every evaluation: a stopped run keeps its curve
                 json.dump(rec, f, indent=1)
         if k < a.steps:

@@ -798,3 +798,13 @@ def test_bc_ceiling_bad_flags_one_line(args, needle, tmp_path):
     out = tmp_path / 'rec.json'
     _check_bench_speed_bad_flag(_run_in_process('bc_ceiling.py', *args, '--out', str(out)), needle)
     assert not out.exists()
+
+
+def test_bc_ceiling_writes_its_curve_and_the_teachers_record(tmp_path):
+    out = tmp_path / 'rec.json'
+    r = _run_in_process('bc_ceiling.py', '--map', 'simple_case', '--demo-episodes', '4', '--steps', '2',
+                        '--eval-every', '1', '--episodes', '10', '--eval-seed', '11', '--out', str(out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    rec = json.loads(out.read_text())
+    assert [c['step'] for c in rec['curve']] == [0, 1, 2] and rec['eval_seed'] == 11
+    assert rec['teacher']['rows'] == rec['demo_rows'] > 0 and rec['teacher']['solves'] > 0
