@@ -382,3 +382,30 @@ def test_dagger_rounds_cut_by_the_wall_budget_are_logged(simple):
     assert out['trainer'].demo_steps_cut == [1, 1, 1]
     cloning = next(l for l in lines if 'behaviour-cloning steps' in l)
     assert 'DAgger round 1: stopped at team step 1' in cloning and 'DAgger round 2: stopped at team step 1' in cloning
+
+
+def test_the_clone_accuracy_is_logged_and_kept_and_an_underfit_clone_is_named(simple):
+    """After the behaviour cloning the log line gives the share of demonstrated decisions where the
+    greedy actor takes the teacher's action; below CLONE_FIT it says the clone has not fit yet."""
+    from stage_planner.learning.train import CLONE_FIT, card_extra, train
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=4, updates=1, eval_every=1, eval_episodes=4,
+                      imitation='milp', imitation_demo_episodes=3, milp_horizon=3, critic_warmup=0,
+                      imitation_pretrain_steps=1)
+    lines = []
+    out = train(cfg, simple, progress=False, log=lines.append)
+    acc = out['trainer'].clone_accuracy
+    assert 0 <= acc <= 1 and card_extra(out)['teacher']['clone_accuracy'] == acc
+    line = next(l for l in lines if 'behaviour-cloning steps' in l)
+    assert f"takes the teacher's action in {100 * acc:.1f} %" in line
+    assert ('has not fit its teacher yet' in line) == (acc < CLONE_FIT)
+
+
+def test_demo_accuracy_is_the_share_of_decisions_where_the_greedy_actor_takes_the_teachers_action(simple):
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=4, imitation='milp', imitation_demo_episodes=3,
+                      milp_horizon=3, critic_warmup=0, imitation_pretrain_steps=0)
+    tr = Trainer(cfg, simple)
+    with torch.no_grad():
+        hit = (tr.actor(*actor_args(tr.demo)).argmax(-1) == tr.demo['teacher']).float().mean()
+    assert tr.demo_accuracy() == pytest.approx(float(hit))
+    tr.cloning_steps(200)                                   # cloning fits the teacher: the share rises
+    assert tr.demo_accuracy() > float(hit)

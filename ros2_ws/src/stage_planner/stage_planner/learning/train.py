@@ -91,6 +91,9 @@ def anchor_kl(anchor_logits: torch.Tensor, logp: torch.Tensor, mask: torch.Tenso
 # the MILP demonstrations may use this share of max_minutes (their cost grows with the map and the
 # team, and they run before the first update); the policy gradient keeps the rest
 DEMO_BUDGET_SHARE = 0.5
+# a clone that takes its teacher's action in fewer of the demonstrated decisions than this is told
+# to be underfit in the log (errors compound over a team's steps: a few % of wrong moves cost moves)
+CLONE_FIT = 0.95
 
 
 class Trainer:
@@ -123,6 +126,7 @@ class Trainer:
         self.anchor = None           # the frozen cloned actor (anchor_kl), set by pretrain()
         self.demo_deadline = time.monotonic() + 60.0 * cfg.max_minutes * DEMO_BUDGET_SHARE
         self.demo_steps_cut = []     # per demonstrations() call: the team step it stopped at, None if complete
+        self.clone_accuracy = None   # demo_accuracy() after the behaviour cloning (train() sets it)
         if cfg.imitation == 'milp':
             self.milp = MilpPlanner(topo, MilpConfig(horizon=cfg.milp_horizon, time_limit=cfg.milp_time_limit))
             self.demo = self.demonstrations(self.milp)
@@ -399,6 +403,18 @@ class Trainer:
         new = self.demonstrations(teacher, driver=driver, round_=round_)
         self.demo = new if self.demo is None else {k: torch.cat([self.demo[k], new[k]]) for k in self.demo}
 
+    @torch.no_grad()
+    def demo_accuracy(self, max_rows: int = 4096, chunk: int = 512) -> float:
+        """Share of the robots' decisions in (up to ``max_rows``, evenly spread) demonstration rows
+        where the greedy actor takes the teacher's action: how closely the clone fits its teacher."""
+        R = len(self.demo['teacher'])
+        idx = torch.linspace(0, R - 1, min(R, max_rows)).long()
+        hit = 0
+        for s in range(0, len(idx), chunk):
+            mb = {k: v[idx[s:s + chunk]] for k, v in self.demo.items()}
+            hit += int((self.actor(*actor_args(mb)).argmax(-1) == mb['teacher']).sum())
+        return hit / (len(idx) * self.demo['teacher'].shape[1])
+
     def cloning_steps(self, steps: int) -> Optional[float]:
         """``steps`` cross-entropy-only actor steps on random rows of the demonstration set;
         returns the last step's cross-entropy (None for 0 steps)."""
@@ -499,10 +515,15 @@ def _train_loop(cfg: TrainConfig, topo, group: Group, t0: float, progress: bool,
 
     ce = tr.pretrain()
     if ce is not None:
+        tr.clone_accuracy = tr.demo_accuracy()
         log(f'stage-train: {cfg.imitation_pretrain_steps} behaviour-cloning steps x {1 + cfg.dagger_rounds} '
             f'(dagger_rounds {cfg.dagger_rounds}) on {len(tr.demo["teacher"])} demonstration rows '
             + (f'in process 0 of {group.world} ' if group.world > 1 else '')
-            + f'(cross-entropy {ce:.3f}), wall {time.monotonic() - t0:.0f} s'
+            + f'(cross-entropy {ce:.3f}; the clone takes the teacher\'s action in {100 * tr.clone_accuracy:.1f} % '
+              f'of its decisions'
+            + (f', below {100 * CLONE_FIT:.0f} %: it has not fit its teacher yet, more imitation_pretrain_steps '
+               f'would' if tr.clone_accuracy < CLONE_FIT else '')
+            + f'), wall {time.monotonic() - t0:.0f} s'
             + ''.join(f'; DAgger round {r}: {_cut_text(c, cfg)}'
                       for r, c in enumerate(tr.demo_steps_cut[1:], 1) if c is not None))
     do_eval(0)
@@ -538,7 +559,7 @@ def teacher_record(tr: Trainer) -> Optional[dict]:
     st = tr.milp.stats
     return {'rows': int(len(tr.demo['teacher'])), 'solves': st.solves, 'cache_hits': st.cache_hits,
             'time_limited': st.time_limited, 'fallbacks': st.fallbacks, 'solve_seconds': round(st.seconds, 1),
-            'steps_cut': list(tr.demo_steps_cut)}
+            'steps_cut': list(tr.demo_steps_cut), 'clone_accuracy': tr.clone_accuracy}
 
 
 def card_extra(res: dict) -> dict:
