@@ -34,7 +34,7 @@ def main(argv=None) -> int:
     ap.add_argument('--demo-episodes', type=int, default=None,
                     help="the MILP's demonstration episodes (default: the recipe's imitation_demo_episodes)")
     ap.add_argument('--eval-every', type=int, default=250)
-    ap.add_argument('--episodes', type=int, default=1000, help='benchmark-list episodes per evaluation')
+    ap.add_argument('--episodes', type=int, default=1000, help='episodes per evaluation (of the --eval-seed list)')
     ap.add_argument('--eval-seed', type=int, default=7,
                     help='evaluation list seed (default 7: the benchmark list; a training run selects its '
                          'checkpoints on TrainConfig.eval_seed(), printed at start)')

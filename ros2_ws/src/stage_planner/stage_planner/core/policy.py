@@ -33,7 +33,6 @@ def act_live(policy: Policy, obs: Obs, rng: np.random.Generator, greedy: bool, l
     return policy.act(obs, rng, greedy=greedy)
 
 
-
 def play_out(env, obs: Obs, policy: Policy, rng: np.random.Generator, greedy: bool = True, on_step=None):
     """Step ``env`` (a :class:`~stage_planner.core.env.SearchEnv`; ``obs`` its observation) with
     ``policy`` until every episode is done, and return it. ``on_step(env, live)``: called after every
@@ -45,6 +44,7 @@ def play_out(env, obs: Obs, policy: Policy, rng: np.random.Generator, greedy: bo
         if on_step is not None:
             on_step(env, live)
     return env
+
 
 def masked_argmax(logits: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """``[..., A] -> [...]`` argmax over valid slots (ties -> lowest slot). Needs one valid slot per row."""
