@@ -12,7 +12,8 @@ from std_msgs.msg import String  # noqa: E402
 from stage_msgs_py import topics  # noqa: E402
 from stage_msgs_py.codec import EdgeStatus, RobotState  # noqa: E402
 from stage_msgs_py.qos import shared_state_qos  # noqa: E402
-from stage_msgs_py.ros import decode, encode, make_publisher, make_subscription, resolve  # noqa: E402
+from stage_msgs_py.ros import (WARN_THROTTLE_SEC, decode, encode, make_publisher,  # noqa: E402
+                               make_subscription, resolve)
 from topo_map.loader import load_map  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -24,6 +25,12 @@ def ctx(ros_env):
     rclpy.init(context=context)
     yield context
     context.try_shutdown()
+
+
+def throttled_bound(elapsed, period):
+    """Most warnings a throttle of ``period`` wall seconds may print in ``elapsed`` seconds (one at the
+    start, one per period after it, one for rounding): a slow host floods for longer, not louder."""
+    return 2 + int(elapsed / period)
 
 
 def spin_until(ctx, nodes, cond, timeout=10.0):
@@ -104,23 +111,27 @@ def test_flood_of_different_bad_payloads_gives_bounded_warnings(ctx, capfd):
     node = rclpy.create_node('flood_listener', context=ctx)
     got = []
     sub = make_subscription(node, 'robot_state', got.append, topo=load_map('simple_case'))
+    start = time.monotonic()
     for i in range(3000):
         sub._on_string(String(data=garbage(i)))
+    elapsed = time.monotonic() - start
     node.destroy_node()
     lines = [ln for ln in capfd.readouterr().err.splitlines() if 'dropped message' in ln]
     assert sub.rejected == 3000 and not got
-    assert 1 <= len(lines) <= 3, lines
+    assert 1 <= len(lines) <= throttled_bound(elapsed, WARN_THROTTLE_SEC), (elapsed, lines)
 
 
 @pytest.mark.slow
 def test_sim_robot_state_flood_gives_bounded_warnings(ctx, capfd):
     from sim_bridge.sim_node import SimNode
     node = SimNode(context=ctx)
+    start = time.monotonic()
     try:
         for i in range(3000):
             node._on_state(String(data=garbage(i)))
     finally:
+        elapsed = time.monotonic() - start
         node.close()
         node.destroy_node()
     lines = [ln for ln in capfd.readouterr().err.splitlines() if 'ignored robot_state' in ln]
-    assert 1 <= len(lines) <= 3, lines
+    assert 1 <= len(lines) <= throttled_bound(elapsed, SimNode.STATE_WARN_PERIOD_S), (elapsed, lines)

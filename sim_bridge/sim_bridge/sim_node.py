@@ -84,6 +84,7 @@ class SimNode(Node):
 
     PROG = 'sim-bridge'
     START_ERRORS = (ScenarioError,)
+    STATE_WARN_PERIOD_S = 2.0   # wall seconds between 'ignored robot_state' lines: a flood stays a few lines
 
     def __init__(self, **node_kwargs):
         super().__init__(NODE_NAME, **node_kwargs)
@@ -179,7 +180,7 @@ class SimNode(Node):
                 return
             check_against_map(st, self.topo)        # after the mission: another mission may run another map
         except MessageError as e:
-            self.get_logger().warning(f'ignored robot_state: {e}', throttle_duration_sec=2.0)
+            self.get_logger().warning(f'ignored robot_state: {e}', throttle_duration_sec=self.STATE_WARN_PERIOD_S)
             return
         self._emit(self.sim.on_robot_state(st, self.clock_s))
 
