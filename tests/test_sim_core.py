@@ -57,7 +57,8 @@ def test_missing_scenario_file(topo, tmp_path):
 
 @pytest.mark.parametrize('field,value', [('speed', 0.0), ('time_scale', -1.0), ('odom_rate_hz', float('nan')),
                                          ('odom_noise_std', -0.1), ('team_wait_s', float('inf')),
-                                         ('team_settle_s', -1.0), ('team_settle_s', float('nan'))])
+                                         ('team_settle_s', -1.0), ('team_settle_s', float('nan')),
+                                         ('max_planner_lag_s', -1.0), ('max_planner_lag_s', float('inf'))])
 def test_bad_sim_config(field, value):
     import dataclasses
     with pytest.raises(ScenarioError, match=field):
@@ -238,3 +239,91 @@ def test_sim_node_bad_scenario_content_one_line(ros_env, tmp_path):
                        capture_output=True, text=True, timeout=60, env=os.environ.copy())
     lines = [l for l in r.stderr.splitlines() if l.strip()]
     assert r.returncode == 2 and len(lines) == 1 and 'is not an edge' in lines[0], r.stderr
+
+
+def stamped(robot, node, step, stamp):
+    return RobotState(robot=robot, node=node, goal=node, step=step, mode='arrived', alive=True, stamp=stamp)
+
+
+def test_clock_waits_for_a_planner_behind_it(topo):
+    """hold_for: a live robot whose newest RobotState is stamped more than the lag bound behind the
+    sim clock holds it; a fresh state (or an older one arriving late, which does not lower the
+    newest stamp) releases it; a robot never heard, a gone one and the ended mission never hold."""
+    cfg = SimConfig(max_planner_lag_s=5.0, time_scale=1.0, odom_rate_hz=20.0)
+    sim = SimCore(topo, scenario_from_dict({'target_start': 17}, topo), cfg)
+    assert sim.lag_bound() == 5.0 and sim.hold_for(100.0) == []          # no state yet: nothing to wait for
+    sim.on_robot_state(stamped('robot1', 1, 0, 90.0), 100.0)
+    assert sim.hold_for(100.0) == ['robot1'] and sim.held_ticks == 1    # its planner is 10 s behind
+    assert sim.hold_for(94.9) == []                                      # within the bound
+    sim.on_robot_state(stamped('robot1', 1, 0, 99.0), 100.0)
+    sim.on_robot_state(stamped('robot1', 1, 0, 80.0), 100.0)             # a late, older heartbeat
+    assert sim.hold_for(100.0) == [] and sim.robots['robot1'].stamp == 99.0
+    sim.robots['robot1'].alive = False
+    assert sim.hold_for(200.0) == []
+    sim.robots['robot1'].alive = True
+    sim.state = 'captured'
+    assert sim.hold_for(200.0) == []
+
+
+def test_clock_stops_waiting_for_a_silent_planner(topo):
+    """A planner whose states stop coming (killed, stopped) holds the clock for at most
+    HOLD_LIMIT_WALL_S worth of ticks; then robot_timeout_s takes over. A new state waits again."""
+    from sim_bridge.sim_core import HOLD_LIMIT_WALL_S
+    cfg = SimConfig(max_planner_lag_s=5.0, odom_rate_hz=20.0)
+    sim = SimCore(topo, scenario_from_dict({'target_start': 17}, topo), cfg)
+    sim.on_robot_state(stamped('robot2', 2, 0, 0.0), 0.0)
+    patience = int(HOLD_LIMIT_WALL_S * cfg.odom_rate_hz)
+    held = 0
+    for _ in range(patience + 10):
+        held += bool(sim.hold_for(60.0))
+        sim.advance(0.0)                 # one tick of the node's timer, held
+    assert held == patience + 1          # the ticks since its last state, then no more
+    sim.on_robot_state(stamped('robot2', 2, 0, 1.0), 60.0)
+    assert sim.hold_for(60.0) == ['robot2']
+
+
+def test_lag_bound_is_at_least_three_ticks(topo):
+    """At a fast time scale one tick is several simulated seconds, and a planner on the clock is a
+    tick behind by construction: the bound grows with the tick so the clock is not held by that."""
+    from sim_bridge.sim_core import PLANNER_LAG_TICKS
+    cfg = SimConfig(max_planner_lag_s=5.0, time_scale=50.0, odom_rate_hz=20.0)
+    sim = SimCore(topo, scenario_from_dict({'target_start': 17}, topo), cfg)
+    assert sim.lag_bound() == pytest.approx(PLANNER_LAG_TICKS * 2.5)
+    sim.on_robot_state(stamped('robot1', 1, 0, 100.0), 100.0)
+    assert sim.hold_for(107.0) == [] and sim.hold_for(108.0) == ['robot1']
+
+
+def test_clock_wait_off_and_in_health(topo):
+    sim = SimCore(topo, scenario_from_dict({'target_start': 17}, topo), SimConfig(max_planner_lag_s=0.0),
+                  wall_clock=iter([0.0, 0.0, 1.0]).__next__)
+    sim.on_robot_state(stamped('robot1', 1, 0, 0.0), 0.0)
+    assert sim.hold_for(1e6) == []                      # 0: never hold
+    sim.cfg = SimConfig(max_planner_lag_s=5.0)
+    for _ in range(20):                                 # one wall second at 20 Hz, every tick held
+        sim.advance(0.0 if sim.hold_for(100.0) else 0.05)
+    rtf, = [h for h in sim.health(1.0) if h.name == 'real-time factor']
+    assert dict(rtf.values)['held_for_planners'] == '1.000' and 'waited for the planners at 100%' in rtf.message
+
+
+@pytest.mark.ros
+def test_sim_node_holds_its_clock_while_a_planner_is_behind(ros_env):
+    """The node's tick advances the clock by time_scale x wall time, not at all while a planner's
+    newest robot_state is older than the lag bound, and again once a fresh one has come."""
+    import time
+    from std_msgs.msg import String
+    from in_process import sim_with_probe
+    from stage_msgs_py.codec import to_json
+    with sim_with_probe(team_wait_s=0.0, time_scale=10.0, max_planner_lag_s=5.0) as (sim, _, _ex):
+        def tick():
+            time.sleep(0.02)
+            sim._on_timer()
+            return sim.clock_s
+        before = tick()
+        assert tick() > before                                          # no state yet: the clock runs
+        while sim.clock_s < 20.0:
+            tick()
+        sim._on_state(String(data=to_json(stamped('robot1', 1, 0, sim.clock_s - 10.0))))
+        held = tick()
+        assert tick() == held and sim.sim.held_ticks == 2               # 10 s behind: held
+        sim._on_state(String(data=to_json(stamped('robot1', 1, 0, held))))
+        assert tick() > held                                            # caught up: runs again

@@ -10,6 +10,7 @@
     odom_noise_std: 0.0
     probe_period_s: 0.5
     robot_timeout_s: 30.0
+    max_planner_lag_s: 5.0
     team_wait_s: 10.0
     team_settle_s: 1.0
     mission_id: ''

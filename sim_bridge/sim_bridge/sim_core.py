@@ -18,6 +18,14 @@
   seed the node sequence equals the pure rollout's. Capture -> TargetFound + MissionStatus.
 * Health (:meth:`SimCore.health`, published on ``/diagnostics`` by the node): the real-time factor
   (simulated / wall seconds) and tick rate since the previous report, and robots counted gone.
+* A clock that waits for the planners (:meth:`SimCore.hold_for`): every RobotState carries its
+  planner's clock. While a live robot's newest one is more than the lag bound behind the sim clock
+  (``max_planner_lag_s``, at least ``PLANNER_LAG_TICKS`` ticks of simulated time), the node holds
+  the clock, so a planner (or the sim's own subscription) that is short of CPU slows the mission
+  instead of falling behind it: its heartbeats, which run on the clock, stop flooding the team, and
+  no timeout of the team fires for time it did not see. A planner whose states stop coming for
+  ``HOLD_LIMIT_WALL_S`` wall seconds (counted in ticks) is silent, not slow: the clock stops
+  waiting for it, and ``robot_timeout_s`` counts it gone as before.
 * Time: every ``now`` is a reading of the sim clock (simulated seconds since the sim started; the
   node advances it ``time_scale`` x wall time and publishes it on ``/clock``), so message stamps and
   ``robot_timeout_s`` are in the clock the planners run on under ``use_sim_time``. Only
@@ -44,6 +52,12 @@ from stage_planner.core.env import EnvConfig, Scenario, SearchEnv   # torch-free
 
 
 SLOW_TICK_FRACTION = 0.5   # ticking below this fraction of odom_rate_hz: the sim is short of CPU
+# the lag bound is at least this many ticks of simulated time: a planner on the clock is up to a
+# tick behind by construction, plus its heartbeat period
+PLANNER_LAG_TICKS = 3
+# a planner whose states stop coming for this long (wall; counted in ticks at odom_rate_hz, so a
+# starved sim ticking slower waits longer) is silent (stopped, killed), not slow
+HOLD_LIMIT_WALL_S = 5.0
 
 
 class ScenarioError(ValueError):
@@ -66,6 +80,8 @@ class SimConfig:
     odom_noise_std: float = 0.0    # Gaussian noise (m) on published x, y
     probe_period_s: float = 0.5    # re-publish the edge probe this often (wall) while a robot is at a node
     robot_timeout_s: float = 30.0  # a robot silent this long (sim clock seconds) is counted gone (it stays put in the env)
+    max_planner_lag_s: float = 5.0  # hold the clock while a live planner's newest RobotState is stamped more than this
+                                    # (sim seconds, at least PLANNER_LAG_TICKS ticks) behind it; 0 = never hold
     out_dir: str = ''              # episode log (episode.jsonl) and rosbag2 (bag/) here; '' = none
     record_bag: bool = True        # write the MCAP bag into out_dir
     mission_period_s: float = 1.0  # MissionStatus heartbeat (wall)
@@ -91,6 +107,9 @@ def validate_config(cfg: SimConfig) -> SimConfig:
         v = getattr(cfg, name)
         if not math.isfinite(v) or v < 0:
             raise ScenarioError(f'parameter {name}: must be a finite number >= 0, got {v}')
+    if not math.isfinite(cfg.max_planner_lag_s) or cfg.max_planner_lag_s < 0:
+        raise ScenarioError(f'parameter max_planner_lag_s: must be a finite number >= 0 (0 = never hold the clock), '
+                            f'got {cfg.max_planner_lag_s}')
     if not math.isfinite(cfg.odom_noise_std) or cfg.odom_noise_std < 0:
         raise ScenarioError(f'parameter odom_noise_std: must be >= 0, got {cfg.odom_noise_std}')
     if cfg.num_robots < 0 or cfg.horizon < 0:
@@ -172,6 +191,8 @@ class SimRobot:
     reported: Dict[int, int] = field(default_factory=dict)   # step -> node from RobotState
     heard: float = -math.inf
     alive: bool = True
+    stamp: float = -math.inf         # newest planner clock its RobotStates carried (sim seconds)
+    heard_tick: int = -1             # SimCore.ticks at its last RobotState (-1: none yet)
 
 
 class SimCore:
@@ -205,7 +226,8 @@ class SimCore:
             self.captor = self._captor()
         self.sim_time = 0.0                                        # simulated seconds advanced (sum of dts)
         self.ticks = 0                                             # advance() calls
-        self._health_mark = (wall_clock(), 0.0, 0)                 # (wall, sim_time, ticks) at the last health()
+        self.held_ticks = 0                                        # ticks that hold_for() held the clock at
+        self._health_mark = (wall_clock(), 0.0, 0, 0)              # (wall, sim_time, ticks, held) at the last health()
         self.log: List[dict] = [self._log_record([], now, start=True)]
         self.t = 0
 
@@ -336,9 +358,28 @@ class SimCore:
         if r is None:
             return []
         r.heard, r.alive = now, msg.alive
+        r.stamp, r.heard_tick = max(r.stamp, float(msg.stamp)), self.ticks
         if self.topo.has_node(msg.node):
             r.reported.setdefault(msg.step, self.topo.index(msg.node))
         return self.try_team_step(now)
+
+    def lag_bound(self) -> float:
+        """Sim seconds a planner's clock may be behind the sim's before :meth:`hold_for` holds it."""
+        return max(self.cfg.max_planner_lag_s, PLANNER_LAG_TICKS * self.cfg.time_scale / self.cfg.odom_rate_hz)
+
+    def hold_for(self, now: float) -> List[str]:
+        """Live robots whose planner is behind the sim clock ``now`` (see the module docstring): its
+        newest RobotState stamped more than :meth:`lag_bound` before ``now``, and heard within the
+        last HOLD_LIMIT_WALL_S x ``odom_rate_hz`` ticks. The node does not advance the clock at a tick
+        where this is not empty (counted in ``held_ticks``). Empty with ``max_planner_lag_s`` 0, before
+        a robot's first RobotState and once the mission ended."""
+        if self.cfg.max_planner_lag_s <= 0 or self.state != 'running':
+            return []
+        bound, patience = self.lag_bound(), math.ceil(HOLD_LIMIT_WALL_S * self.cfg.odom_rate_hz)
+        late = [r.name for r in self.robots.values()
+                if r.alive and r.heard_tick >= 0 and now - r.stamp > bound and self.ticks - r.heard_tick <= patience]
+        self.held_ticks += bool(late)
+        return late
 
     def check_liveness(self, now: float) -> List[object]:
         for r in self.robots.values():
@@ -383,21 +424,23 @@ class SimCore:
         """``real-time factor`` (simulated / wall seconds and ticks per wall second since the previous
         call, or since start; ``wall_now`` in the seconds of ``wall_clock``) and ``mission`` (state,
         robots counted gone)."""
-        t0, sim0, ticks0 = self._health_mark
-        self._health_mark = (wall_now, self.sim_time, self.ticks)
+        t0, sim0, ticks0, held0 = self._health_mark
+        self._health_mark = (wall_now, self.sim_time, self.ticks, self.held_ticks)
         wall = wall_now - t0
         rtf = (self.sim_time - sim0) / wall if wall > 0 else 0.0
         rate = (self.ticks - ticks0) / wall if wall > 0 else 0.0
+        held = (self.held_ticks - held0) / max(self.ticks - ticks0, 1)
         cfg = self.cfg
         values = [('real_time_factor', f'{rtf:.3f}'), ('time_scale', f'{cfg.time_scale:g}'),
                   ('sim_time_s', f'{self.sim_time:.3f}'), ('tick_rate_hz', f'{rate:.1f}'),
-                  ('odom_rate_hz', f'{cfg.odom_rate_hz:g}')]
+                  ('odom_rate_hz', f'{cfg.odom_rate_hz:g}'), ('held_for_planners', f'{held:.3f}')]
         problems = []
         if self.state == 'running' and wall > 0 and rate < SLOW_TICK_FRACTION * cfg.odom_rate_hz:
             problems.append((WARN, f'the sim ticks at {rate:.1f} Hz, not {cfg.odom_rate_hz:g} Hz: it is short of CPU, so '
                                    f'odometry comes late and robots jump {cfg.speed * cfg.time_scale / max(rate, 1e-9):.2f} m '
                                    f'per tick; lower time_scale or the machine\'s load'))
         ok = (f'real-time factor {rtf:.2f} (time_scale {cfg.time_scale:g}), {rate:.1f} ticks/s'
+              + (f', the clock waited for the planners at {held:.0%} of the ticks' if held > 0 else '')
               if self.state == 'running' else f'mission {self.state}: the sim clock stopped at {self.sim_time:.1f} s')
         report = [summarize('real-time factor', problems, ok, values)]
         gone = [r.name for r in self.robots.values() if not r.alive]

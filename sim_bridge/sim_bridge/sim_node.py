@@ -11,7 +11,9 @@ arrival radius -- published before the odometry of the same tick),
 robots counted gone: :meth:`.sim_core.SimCore.health`). Time: the sim clock starts at 0 (once the
 team is connected) and advances ``time_scale`` x wall time at every tick, by at most
 ``MAX_TICK_GAP`` tick periods (a stalled process slows the sim clock, as a stepped simulator's
-does, instead of jumping it); it is published on ``/clock`` (rosgraph_msgs/Clock) before
+does, instead of jumping it), and not at all while a planner is behind it (``max_planner_lag_s``,
+:meth:`.sim_core.SimCore.hold_for`: on a loaded machine the mission slows down instead of the
+planners' timeouts firing for time they did not see); it is published on ``/clock`` (rosgraph_msgs/Clock) before
 the tick's other messages, and stamps every message, the bag's records and ``robot_timeout_s``, so
 nodes started with ``use_sim_time:=true`` run on it (the publish rates -- ``odom_rate_hz``,
 ``probe_period_s``, ``mission_period_s``, health -- stay wall-clock: they pace this process).
@@ -241,6 +243,12 @@ class SimNode(Node):
         # jump would move the robots by the whole gap at once and age every timeout of the team
         dt = min(max(0.0, wall - self.last_tick), MAX_TICK_GAP / self.cfg.odom_rate_hz) * self.cfg.time_scale
         self.last_tick = wall
+        late = self.sim.hold_for(self.clock_s)
+        if late:
+            # a planner behind the clock: wait for it (SimCore.hold_for) instead of running away from it
+            dt = 0.0
+            self.get_logger().info(f'the clock waits for the planner of {", ".join(late)} (its newest robot_state is '
+                                   f'more than {self.sim.lag_bound():g} sim s old)', throttle_duration_sec=10.0)
         self.clock_s += dt
         now = self.clock_s
         self.clock_pub.publish(Clock(clock=self._stamp()))
