@@ -49,6 +49,7 @@ class DistillConfig:
     steps: int = 200             # cross-entropy steps after each round, on all rows so far
     rows: int = 512              # rows per cross-entropy step
     lr: float = 3e-4             # actor learning rate (head and encoder) of the distillation
+    anchor_kl: float = 0.0       # weight of KL(original actor || actor) on the same rows in every step (0 = none)
     val_episodes: int = 1000     # validation list (selects the round to keep)
     val_seed: int = 11           # its evaluation seed (not the benchmark's 7)
     episodes: int = 1000         # benchmark-list episodes of the final comparison
@@ -63,7 +64,8 @@ HELP = {
     'policy': 'trained actor (.pt): the student and the base of the teacher', 'samples': 'lookahead graphs per move',
     'min_gain': "the teacher keeps the base's move unless another gains more than this (moves)",
     'rounds': 'DAgger rounds', 'demo_episodes': 'episodes labelled per round', 'steps': 'cross-entropy steps per round',
-    'rows': 'rows per step', 'lr': 'actor learning rate', 'val_episodes': 'validation episodes',
+    'rows': 'rows per step', 'lr': 'actor learning rate',
+    'anchor_kl': 'weight of KL(original || actor) on the rows of each step (0: none)', 'val_episodes': 'validation episodes',
     'val_seed': 'validation evaluation seed', 'episodes': 'benchmark-list episodes of the final comparison',
     'eval_seed': "the benchmark's evaluation seed", 'eval_batch': "the benchmark's evaluation batch",
     'seed': 'demonstration and sampling seed', 'out': 'JSON record (optional)'}
@@ -77,6 +79,8 @@ def parse(argv) -> DistillConfig:
         raise UsageError('--policy must be a trained checkpoint (.pt)')
     if not cfg.lr > 0:
         raise UsageError(f'--lr must be > 0, got {cfg.lr}')
+    if not cfg.anchor_kl >= 0:
+        raise UsageError(f'--anchor-kl must be >= 0, got {cfg.anchor_kl}')
     if not cfg.min_gain >= 0:
         raise UsageError(f'--min-gain must be >= 0, got {cfg.min_gain}')
     return cfg
@@ -142,6 +146,7 @@ def main(argv=None) -> int:
                                                       if k in {f.name for f in fields(TrainConfig)}}))
     tr = Trainer(tc, topo)
     tr.actor.load_state_dict(actor.state_dict())
+    anchor = copy.deepcopy(tr.actor).requires_grad_(False)     # the original actor
     teacher = LookaheadPolicy(topo, base, cfg.samples, seed=cfg.seed, min_gain=cfg.min_gain)
     val = lambda pol: evaluate(topo, pol, cfg.val_episodes, cfg.val_seed, cfg.eval_batch).mean_capture_time
     if state is None:
@@ -159,7 +164,7 @@ def main(argv=None) -> int:
         print(f'trial_distill: resuming after round {curve[-1]["round"]} ({rounds_path(cfg)})', file=sys.stderr, flush=True)
     for r in range(curve[-1]['round'] + 1, cfg.rounds + 1):
         tr.add_demonstrations(teacher, driver=tr.policy(), round_=r)
-        tr.cloning_steps(cfg.steps)
+        tr.cloning_steps(cfg.steps, anchor=anchor, anchor_weight=cfg.anchor_kl)
         v = val(tr.policy())
         curve.append({'round': r, 'rows': int(len(tr.demo['teacher'])), 'val': v, 'wall_s': time.time() - t0})
         print(f'round {r}: {curve[-1]["rows"]} rows, validation {v:.3f} ({time.time() - t0:.0f} s)',

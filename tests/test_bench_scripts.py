@@ -595,6 +595,7 @@ TRIAL_DISTILL_BAD = [
     (['--policy', 'policies/simple_case/p05.pt', '--rounds', '0'], '--rounds must be >= 1'),
     (['--policy', 'policies/simple_case/p05.pt', '--lr', '0'], '--lr must be > 0'),
     (['--policy', 'policies/simple_case/p05.pt', '--min-gain', '-1'], '--min-gain must be >= 0'),
+    (['--policy', 'policies/simple_case/p05.pt', '--anchor-kl', '-0.5'], '--anchor-kl must be >= 0'),
     (['--policy', 'policies/simple_case/p05.pt', '--map', 'no_such_map'], 'no_such_map'),
     (['--policy', 'policies/simple_case/p05.pt', '--map', 'office'], 'trained for map'),
 ]
@@ -635,11 +636,11 @@ def test_trial_distill_resumes_after_its_last_round_as_if_never_interrupted(tmp_
     from stage_planner.learning.train import Trainer
     real, calls = Trainer.cloning_steps, []
 
-    def dies_in_round_2(self, steps):
+    def dies_in_round_2(self, steps, **anchor):
         calls.append(steps)
         if len(calls) == 2:
             raise RuntimeError('killed')
-        return real(self, steps)
+        return real(self, steps, **anchor)
     monkeypatch.setattr(Trainer, 'cloning_steps', dies_in_round_2)
     out = tmp_path / 'cut.json'
     with pytest.raises(RuntimeError, match='killed'):

@@ -409,3 +409,24 @@ def test_demo_accuracy_is_the_share_of_decisions_where_the_greedy_actor_takes_th
     assert tr.demo_accuracy() == pytest.approx(float(hit))
     tr.cloning_steps(200)                                   # cloning fits the teacher: the share rises
     assert tr.demo_accuracy() > float(hit)
+
+
+def test_cloning_steps_with_an_anchor_stay_nearer_the_anchor(simple):
+    """The same cloning steps (same rows, same seed) from a perturbed actor toward the teacher, with
+    and without a KL anchor to the perturbed start: with it the actor ends nearer its start."""
+    import copy
+    from stage_planner.learning.train import anchor_kl
+    cfg = TrainConfig(passable_prob=0.5, batch_episodes=4, imitation='milp', imitation_demo_episodes=3,
+                      milp_horizon=3, critic_warmup=0, imitation_pretrain_steps=0, seed=3)
+    kl_after = []
+    for weight in (0.0, 5.0):
+        tr = Trainer(cfg, simple)
+        with torch.no_grad():
+            for p in tr.actor.parameters():
+                p.add_(0.3 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
+        start = copy.deepcopy(tr.actor).requires_grad_(False)
+        tr.cloning_steps(100, anchor=start, anchor_weight=weight)
+        with torch.no_grad():
+            logp = torch.log_softmax(tr.actor(*actor_args(tr.demo)), -1)
+            kl_after.append(float(anchor_kl(start(*actor_args(tr.demo)), logp, tr.demo['action_mask'])))
+    assert kl_after[1] < 0.5 * kl_after[0], kl_after

@@ -415,14 +415,22 @@ class Trainer:
             hit += int((self.actor(*actor_args(mb)).argmax(-1) == mb['teacher']).sum())
         return hit / (len(idx) * self.demo['teacher'].shape[1])
 
-    def cloning_steps(self, steps: int) -> Optional[float]:
+    def cloning_steps(self, steps: int, anchor: Optional[nn.Module] = None,
+                      anchor_weight: float = 0.0) -> Optional[float]:
         """``steps`` cross-entropy-only actor steps on random rows of the demonstration set;
-        returns the last step's cross-entropy (None for 0 steps)."""
+        returns the last step's cross-entropy (None for 0 steps). With a frozen ``anchor`` actor and
+        ``anchor_weight`` > 0 each step adds ``anchor_weight`` x KL(anchor || actor) on the same rows
+        (:func:`anchor_kl`), so the labels move the actor only where they pay for leaving the anchor."""
         ce = None
         for _ in range(steps):
-            loss, w = self._demo_ce()
-            self._step(self.opt_a, self.actor, loss * w)
+            logp, mb = self._demo_batch()
+            loss = self._imitation_ce(logp, mb)
             ce = float(loss.detach())
+            if anchor is not None and anchor_weight > 0:
+                with torch.no_grad():
+                    anchor_logits = anchor(*actor_args(mb))
+                loss = loss + anchor_weight * anchor_kl(anchor_logits, logp, mb['action_mask'])
+            self._step(self.opt_a, self.actor, loss * self.group.weight(len(mb['teacher'])))
         return ce
 
     def _demo_batch(self, f=None):
