@@ -258,3 +258,18 @@ def test_stop_all_escalates_sigint_sigterm(tmp_path):
     assert codes['polite'] == -2 or codes['polite'] == 1        # KeyboardInterrupt traceback exits 1
     assert codes['stubborn'] == -15                              # SIGTERM
     assert time.monotonic() - t0 < 5.0
+
+
+def test_stop_all_sends_sigterm_to_a_child_still_starting(tmp_path):
+    """A child that has printed nothing yet (still importing) is not sent SIGINT, which would print a
+    KeyboardInterrupt traceback into the mission's log, but SIGTERM: it ends at once and silently."""
+    import time
+    from stage_planner.bringup.nodes_spec import NodeSpec
+    starting = "import time; time.sleep(60)"
+    kid = bringup.Child(NodeSpec('starting', 'p', 'e', 'm', '', ()), [sys.executable, '-c', starting],
+                        str(tmp_path / 'starting.log'), lambda c, l: None)
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    bringup.stop_all([kid], grace=3.0)
+    assert kid.proc.returncode == -15 and time.monotonic() - t0 < 2.0
+    assert 'Traceback' not in (tmp_path / 'starting.log').read_text()

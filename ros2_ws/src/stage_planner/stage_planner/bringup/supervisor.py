@@ -1,7 +1,7 @@
 """The process bringup (``stage-bringup``, :mod:`stage_planner.bringup.cli`): start a simulated
 STAGE team (map server, one planner per robot, sim bridge) as subprocesses on one ROS domain, stream
 their logs with a ``[node]`` prefix, wait for the end of the mission, then stop every child (SIGINT,
-then SIGTERM, then SIGKILL).
+then SIGTERM, then SIGKILL; SIGTERM at once for a child still starting).
 
     stage-bringup --map simple_case --policy policies/simple_case/p05.pt \\
         --scenario sim_bridge/config/simple_blocked.yaml --time-scale 20 --out /tmp/run
@@ -73,11 +73,13 @@ class Child:
         self.log = open(log_path, 'a' if append else 'w', encoding='utf-8')
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                      bufsize=1, start_new_session=True, preexec_fn=_default_sigint)
+        self.spoke = threading.Event()     # its first line came: its node (and rclpy's signal handling) is up
         self.thread = threading.Thread(target=self._pump, args=(sink,), daemon=True)
         self.thread.start()
 
     def _pump(self, sink) -> None:
         for line in self.proc.stdout:
+            self.spoke.set()
             self.log.write(line)
             self.log.flush()
             sink(self, line.rstrip('\n'))
@@ -91,13 +93,15 @@ class Child:
 
 
 def stop_all(children: List[Child], grace: float = 5.0) -> None:
-    """SIGINT every child, then SIGTERM, then SIGKILL, waiting ``grace`` seconds between."""
+    """SIGINT every child, then SIGTERM, then SIGKILL, waiting ``grace`` seconds between. A child that
+    has not printed its first line yet is still importing: SIGINT there is a KeyboardInterrupt
+    traceback in the mission's log, and it has nothing to close, so it gets SIGTERM at once."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
         alive = [c for c in children if c.proc.poll() is None]
         if not alive:
             break
         for c in alive:
-            c.signal(sig)
+            c.signal(signal.SIGTERM if sig == signal.SIGINT and not c.spoke.is_set() else sig)
         end = time.monotonic() + grace
         while time.monotonic() < end and any(c.proc.poll() is None for c in alive):
             time.sleep(0.05)
