@@ -54,14 +54,15 @@ if rank:
 if drift and rank:
     with torch.no_grad():
         lin.bias += 1e-3
+import torch.distributed as dist
 try:
     g.finish(lin)
 except Exception as e:
-    print(e)
+    print(e, flush=True)
+    dist.destroy_process_group()    # as train_worker does: a group left to finalization can abort the process
     sys.exit(3)
 if rank == 0:
     torch.save({'grad': lin.weight.grad, 'stats': stats}, out)
-import torch.distributed as dist
 dist.destroy_process_group()
 '''
 

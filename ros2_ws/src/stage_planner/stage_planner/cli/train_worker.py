@@ -3,6 +3,7 @@ processes of a data-parallel training (``TrainConfig.workers > 1``), started by
 :class:`stage_planner.learning.parallel.Processes`; not a command for users."""
 from __future__ import annotations
 
+import os
 import pickle
 import sys
 import traceback
@@ -46,4 +47,9 @@ def main(argv: Optional[List[str]] = None) -> int:
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # no interpreter finalization: gloo's threads can still hold work objects then, and releasing
+    # them without the interpreter aborts the process (SIGABRT) although training ended well
+    os._exit(code)
