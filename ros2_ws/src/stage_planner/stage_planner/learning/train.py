@@ -426,10 +426,8 @@ class Trainer:
             logp, mb = self._demo_batch()
             loss = self._imitation_ce(logp, mb)
             ce = float(loss.detach())
-            if anchor is not None and anchor_weight > 0:
-                with torch.no_grad():
-                    anchor_logits = anchor(*actor_args(mb))
-                loss = loss + anchor_weight * anchor_kl(anchor_logits, logp, mb['action_mask'])
+            if anchor is not None and anchor_weight > 0:   # a frozen actor, as self.anchor in update()
+                loss = loss + anchor_weight * anchor_kl(anchor(*actor_args(mb)), logp, mb['action_mask'])
             self._step(self.opt_a, self.actor, loss * self.group.weight(len(mb['teacher'])))
         return ce
 
