@@ -3,7 +3,10 @@
 shortest-path planners and the receding-horizon MILP planner (Fig. 5 style).
 
 Per (map, team size N): STAGE and the structure-blind baseline are trained (``--seeds`` seeds each,
-library ``stage_planner.learning.train.train``; policies + model cards under ``--policies/<map>/``), then
+library ``stage_planner.learning.train.train``; policies + model cards under ``--policies/<map>/``);
+when the recipe distils (``distill_rounds`` > 0, STAGE only) the policy-gradient checkpoint is kept as
+``<method>_n<N>_s<seed>_pg.pt`` and its distillation (``stage_planner.learning.distill``, as in
+``stage-train``) is the configuration's policy ``<method>_n<N>_s<seed>.pt``; then
 every method is evaluated on the SAME episodes: batch j of ``--eval-batch`` episodes is reset with
 ``Scenario(seed=eval_seed * 1000 + j)`` (edge statuses, target start and target motion draws fixed
 per batch, independent of the policy), so a method evaluated on fewer episodes (``--milp-episodes``,
@@ -11,8 +14,9 @@ per batch, independent of the policy), so a method evaluated on fewer episodes (
 
 ``stage_lookahead`` (not run by default: ``--methods stage_lookahead``) is the rollout lookahead
 (``stage_planner.planners.lookahead``, ``--lookahead-samples`` graphs per candidate move) over each
-STAGE seed's policy, evaluated on the first ``--lookahead-episodes`` episodes of the same list; it
-runs after every other configuration, and is run again when its STAGE policy changes.
+STAGE seed's policy-gradient checkpoint (the distillation's teacher), evaluated on the first
+``--lookahead-episodes`` episodes of the same list; it runs after every other configuration, and is
+run again when that checkpoint changes.
 
 Resumable: each configuration writes ``<out>/raw/<map>_n<N>_<method>[_s<seed>].json`` and is skipped
 when that file exists (a trained ``.pt`` with its card is reused). At the end (and with
@@ -222,10 +226,70 @@ def learned_config(cfg: BenchConfig, map_name: str, method: str, seed: int):
         over['batch_episodes'] = cfg.train_batch
     if cfg.smoke:
         over['eval_episodes'] = 20
-    if method == 'structure_blind':
-        over['ablation'] = 'structure_blind'
+    if method == 'structure_blind':       # the baseline's own method: no lookahead distillation
+        over.update(ablation='structure_blind', distill_rounds=0)
     tc = TrainConfig.from_dict(over, tc)
     return (tc.apply_ablation() if tc.ablation != 'none' else tc).validate()
+
+
+def pg_path(path: str, tc) -> str:
+    """Where a learned configuration's policy-gradient checkpoint lives: beside the final one
+    (``<name>_pg.pt``) when the recipe distils it, else the final one itself."""
+    return path[:-3] + '_pg.pt' if tc.distill_rounds > 0 else path
+
+
+def distilled_from(path: str, src: str, tc) -> bool:
+    """True when ``path`` holds the distillation of the checkpoint ``src`` with ``tc``'s settings
+    (its card's ``distill`` block names ``src``'s SHA-256 and the settings)."""
+    from stage_planner.learning.checkpoint import card_path, file_sha256, read_card
+    from stage_planner.learning.distill import distill_settings
+    if not (os.path.isfile(path) and os.path.isfile(card_path(path)) and os.path.isfile(src)):
+        return False
+    d = read_card(path).get('distill') or {}
+    return (d.get('source_sha256') == file_sha256(src)
+            and d.get('settings') == json.loads(json.dumps(distill_settings(tc))))
+
+
+def final_current(path: str, tc) -> bool:
+    """The final policy of a learned configuration is this recipe's: trained with ``tc`` and, when
+    the recipe distils, the distillation of the policy-gradient checkpoint beside it."""
+    return trained_with(path, tc) and (tc.distill_rounds == 0 or distilled_from(path, pg_path(path, tc), tc))
+
+
+def move_pg_checkpoint(path: str, tc) -> None:
+    """A policy-gradient checkpoint at the final path (a run before the recipe distilled, or with
+    ``distill_rounds`` 0) moves to :func:`pg_path`, where it is reused and distilled, with its card
+    naming the new file."""
+    from stage_planner.learning.checkpoint import card_path, read_card
+    src = pg_path(path, tc)
+    if src == path or os.path.exists(src) or not os.path.isfile(card_path(path)) or 'distill' in read_card(path):
+        return
+    card = read_card(path)
+    card['checkpoint'] = os.path.basename(src)
+    if card.get('eval') and card['eval'].get('command'):
+        card['eval']['command'] = card['eval']['command'].replace(f'--policy {repo_path(path)} ',
+                                                                  f'--policy {repo_path(src)} ')
+    with open(card_path(src), 'w') as f:
+        json.dump(card, f, indent=1)
+    os.replace(path, src)
+    os.remove(card_path(path))
+
+
+def save_distilled(path: str, src: str, tc, topo, res: dict) -> None:
+    """Write the distillation ``res`` (:func:`stage_planner.learning.distill.distill`) of the
+    checkpoint ``src`` to ``path``: its card is ``src``'s training record plus the ``distill`` block."""
+    from stage_planner.learning.checkpoint import file_sha256, load_checkpoint, read_card, save_policy
+    from stage_planner.learning.distill import card_block
+    actor, card = load_checkpoint(src, topo)
+    actor.load_state_dict(res['state_dict'])
+    own = {'format', 'format_version', 'checkpoint', 'map', 'obs_version', 'architecture', 'train_config', 'seed',
+           'git_commit', 'wall_time_s', 'machine', 'eval', 'curve'}
+    pg = {'checkpoint': os.path.basename(src), 'git_commit': card.get('git_commit'),
+          'wall_time_s': card.get('wall_time_s'), 'machine': card.get('machine')}
+    save_policy(path, actor, topo, tc, wall_time_s=(card.get('wall_time_s') or 0.0) + res['wall_s'],
+                curve=card.get('curve'),
+                extra={**{k: v for k, v in card.items() if k not in own}, 'policy_gradient': pg,
+                       'distill': card_block(tc, res, file_sha256(src))})
 
 
 def trained_with(path: str, tc) -> bool:
@@ -242,23 +306,25 @@ def trained_with(path: str, tc) -> bool:
     return bool(shared) and all(card[k] == want[k] for k in shared)
 
 
-def file_sha256(path: str) -> str:
-    import hashlib
-    with open(path, 'rb') as f:
-        return hashlib.sha256(f.read()).hexdigest()
-
-
 def is_current(cfg: BenchConfig, row: dict, map_name: str) -> bool:
     """A result of this run's recipe: a learned method's policy was trained with this run's training
-    config; a lookahead result was computed over the STAGE policy now on disk with this run's samples."""
+    config (and distilled with its settings) and evaluated as it is on disk now; a lookahead result was
+    computed over the policy-gradient checkpoint now on disk with this run's samples."""
+    from stage_planner.learning.checkpoint import file_sha256
     method, N, seed = row['method'], row['team_size'], row['seed']
     if method in DERIVED:
-        path = policy_path(cfg, map_name, N, 'stage', seed)
-        return (trained_with(path, learned_config(cfg, map_name, 'stage', seed))
-                and row.get('lookahead_samples') == cfg.lookahead_samples
+        tc = learned_config(cfg, map_name, 'stage', seed)
+        path = pg_path(policy_path(cfg, map_name, N, 'stage', seed), tc)
+        return (trained_with(path, tc) and row.get('lookahead_samples') == cfg.lookahead_samples
                 and row.get('policy_sha256') == file_sha256(path))
-    return method not in LEARNED or trained_with(policy_path(cfg, map_name, N, method, seed),
-                                                 learned_config(cfg, map_name, method, seed))
+    if method not in LEARNED:
+        return True
+    path, tc = policy_path(cfg, map_name, N, method, seed), learned_config(cfg, map_name, method, seed)
+    if not final_current(path, tc):
+        return False
+    # a row without the hash is from before the recipe distilled: it evaluated a policy-gradient checkpoint
+    sha = row.get('policy_sha256')
+    return sha == file_sha256(path) if sha is not None else tc.distill_rounds == 0
 
 
 def is_done(cfg: BenchConfig, task: tuple) -> bool:
@@ -268,12 +334,8 @@ def is_done(cfg: BenchConfig, task: tuple) -> bool:
     path = raw_path(cfg, *task)
     if not os.path.isfile(path):
         return False
-    if method in DERIVED:
-        with open(path) as f:
-            row = json.load(f)
-    else:
-        row = {'method': method, 'team_size': N, 'seed': seed}
-    return is_current(cfg, row, map_name)
+    with open(path) as f:
+        return is_current(cfg, json.load(f), map_name)
 
 
 def train_learned(cfg: BenchConfig, topo, map_name: str, method: str, seed: int, path: str) -> dict:
@@ -307,22 +369,32 @@ def run_task(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optiona
     topo = topo_for(map_name, N, cfg.horizon)
     extra: dict = {}
     if method in LEARNED:
-        from stage_planner.learning.checkpoint import load_policy, read_card
-        path = policy_path(cfg, map_name, N, method, seed)
-        if not trained_with(path, learned_config(cfg, map_name, method, seed)):
-            extra.update(train_learned(cfg, topo, map_name, method, seed, path))
+        from stage_planner.learning.checkpoint import file_sha256, load_checkpoint, load_policy, read_card
+        path, tc = policy_path(cfg, map_name, N, method, seed), learned_config(cfg, map_name, method, seed)
+        move_pg_checkpoint(path, tc)
+        src = pg_path(path, tc)
+        if not trained_with(src, tc):
+            extra.update(train_learned(cfg, topo, map_name, method, seed, src))
         else:
-            card = read_card(path)
+            card = read_card(src)
             extra.update({'updates_run': card.get('updates_run'), 'episodes_trained': card.get('episodes_trained'),
                           'train_wall_s': card.get('wall_time_s'), 'reused_checkpoint': True})
+        if src != path and not distilled_from(path, src, tc):
+            from stage_planner.learning.distill import distill
+            res = distill(tc, topo, load_checkpoint(src, topo)[0])
+            save_distilled(path, src, tc, topo, res)
+        if src != path:
+            extra.update(distill_wall_s=read_card(path)['distill']['wall_s'],
+                         distill_kept_round=read_card(path)['distill']['kept_round'])
         policy = load_policy(path, topo)
-        extra['policy'] = repo_path(path)
+        extra.update(policy=repo_path(path), policy_sha256=file_sha256(path))
     elif method in DERIVED:
-        from stage_planner.learning.checkpoint import load_policy
+        from stage_planner.learning.checkpoint import file_sha256, load_policy
         from stage_planner.planners.lookahead import LookaheadPolicy
-        path = policy_path(cfg, map_name, N, 'stage', seed)
-        if not trained_with(path, learned_config(cfg, map_name, 'stage', seed)):
-            raise RuntimeError(f'{method}: no STAGE policy trained with this recipe at {path}')
+        tc = learned_config(cfg, map_name, 'stage', seed)
+        path = pg_path(policy_path(cfg, map_name, N, 'stage', seed), tc)
+        if not trained_with(path, tc):
+            raise RuntimeError(f'{method}: no STAGE policy-gradient checkpoint trained with this recipe at {path}')
         policy = LookaheadPolicy(topo, load_policy(path, topo), cfg.lookahead_samples)
         extra.update({'policy': repo_path(path), 'policy_sha256': file_sha256(path),
                       'lookahead_samples': cfg.lookahead_samples})
@@ -484,6 +556,13 @@ def stage_sentence(agg: List[dict], rows: List[dict], cfg: BenchConfig) -> str:
     how = f'Training: `{os.path.relpath(cfg.train_config, REPO)}`'
     if upd and walls:
         how += f', {min(upd)}-{max(upd)} updates in {min(walls):.0f}-{max(walls):.0f} min per policy (cap {tc.get("max_minutes")} min)'
+    dist = [r for r in stage_rows if r.get('distill_wall_s') is not None]
+    if dist:
+        dw = [float(r['distill_wall_s']) / 60 for r in dist]
+        kept0 = sum(r.get('distill_kept_round') == 0 for r in dist)
+        how += (f', then {tc.get("distill_rounds")} rounds of lookahead distillation (`stage_planner.learning.distill`) '
+                f'in {min(dw):.0f}-{max(dw):.0f} min per policy (no round better than the policy-gradient checkpoint '
+                f'on the validation list, so that checkpoint kept, in {kept0} of {len(dist)})')
     cloned = [r for r in stage_rows if (best_point(_curve(r)) or {}).get('update') == 0]
     if cloned:
         start = ('the behaviour-cloned policy' if tc.get('imitation_pretrain_steps') else 'the initial policy')
@@ -608,6 +687,18 @@ def imitation_clause(tc: dict) -> str:
     return (f' (trained with `imitation: {tc["imitation"]}`: DAgger-style cross-entropy to that planner\'s actions on '
             f'the learner\'s own rollouts for the first {tc.get("imitation_updates")} updates, then the policy '
             'gradient alone; the structure-blind baseline gets the same recipe)')
+
+
+def distill_clause(tc: dict) -> str:
+    """The recipe's last stage, from the learned policies' TrainConfig (a model card's dict)."""
+    if not tc.get('distill_rounds'):
+        return ''
+    return (f'; then the lookahead distillation (`stage_planner.learning.distill`): {tc["distill_rounds"]} DAgger rounds '
+            f'in which the rollout lookahead over the policy-gradient checkpoint ({tc.get("distill_samples")} graphs per '
+            f'move) labels the states of {tc.get("distill_demo_episodes")} greedy episodes of the current actor, '
+            f'{tc.get("distill_steps")} cross-entropy steps each with a KL({tc.get("distill_anchor_kl")} x) anchor to that '
+            f'checkpoint, the best round (0: the checkpoint itself) on a {tc.get("distill_val_episodes")}-episode '
+            f'validation list of its own seed kept (STAGE only; the structure-blind baseline is not distilled)')
 
 
 def _card_path(row: dict) -> Optional[str]:
@@ -814,12 +905,12 @@ def write_report(cfg: BenchConfig, command: str, wall_s: float, report_only: boo
     tc = _card_train_config(rows)
     L += ['## Methods', '',
           '- STAGE: `stage_planner.learning.train.train` (counterfactual PG, bi-scale GAT), greedy policy'
-          + imitation_clause(tc)
+          + imitation_clause(tc) + distill_clause(tc)
           + '; '
           'structure-blind: the same trainer with `ablation=structure_blind` (vulnerable edges always '
           'shown UNKNOWN, no mediators). Policies + model cards: `policies/<map>/<method>_n<N>_s<seed>.{pt,json}`.',
           *(['- STAGE + lookahead: `stage_planner.planners.lookahead.LookaheadPolicy` over each STAGE seed\'s '
-             'policy: at each team step every robot in turn scores each valid move by continuations of the '
+             'policy-gradient checkpoint: at each team step every robot in turn scores each valid move by continuations of the '
              'policy from the team\'s knowledge (every joint outcome of the unknown edges weighted by its prior '
              f'when there are at most {cfg.lookahead_samples}, else that many prior draws; the target\'s '
              'posterior propagated exactly) and takes the lowest expected capture time; no training.']

@@ -20,7 +20,6 @@ keeps most of the lookahead's gain at the actor's speed, the recipe can end with
 """
 from __future__ import annotations
 
-import copy
 import json
 import os
 import sys
@@ -125,10 +124,9 @@ def main(argv=None) -> int:
     from topo_map.loader import MapError, ScenarioOverrides, load_map
     from stage_planner.core.evaluate import evaluate
     from stage_planner.core.stats import mean_ci95
-    from stage_planner.learning.checkpoint import CheckpointError, load_checkpoint, load_policy, save_policy
-    from stage_planner.learning.train import Trainer
+    from stage_planner.learning.checkpoint import CheckpointError, file_sha256, load_checkpoint, load_policy, save_policy
+    from stage_planner.learning.distill import card_block, distill
     from stage_planner.learning.train_config import TrainConfig
-    from stage_planner.planners.lookahead import LookaheadPolicy
     try:
         topo = load_map(cfg.map, ScenarioOverrides(num_robots=cfg.num_robots, horizon=cfg.horizon))
         actor, card = load_checkpoint(cfg.policy, topo)
@@ -138,57 +136,38 @@ def main(argv=None) -> int:
         return 2
     print('trial_distill config: ' + json.dumps(asdict(cfg)), file=sys.stderr, flush=True)
     t0, commit = time.time(), git_commit()
-    # the checkpoint's own training config (imitation off: the teacher here is the lookahead)
-    tc = TrainConfig.from_dict({'seed': cfg.seed, 'imitation': None, 'imitation_demo_episodes': cfg.demo_episodes,
-                                'imitation_rows': cfg.rows, 'lr_actor': cfg.lr, 'lr_encoder': cfg.lr,
-                                'map': cfg.map, 'num_robots': cfg.num_robots, 'horizon': cfg.horizon},
-                               TrainConfig.from_dict({k: v for k, v in (card.get('train_config') or {}).items()
-                                                      if k in {f.name for f in fields(TrainConfig)}}))
-    tr = Trainer(tc, topo)
-    tr.actor.load_state_dict(actor.state_dict())
-    anchor = copy.deepcopy(tr.actor).requires_grad_(False)     # the original actor
-    teacher = LookaheadPolicy(topo, base, cfg.samples, seed=cfg.seed, min_gain=cfg.min_gain)
-    val = lambda pol: evaluate(topo, pol, cfg.val_episodes, cfg.val_seed, cfg.eval_batch).mean_capture_time
-    if state is None:
-        curve = [{'round': 0, 'rows': 0, 'val': val(tr.policy()), 'wall_s': time.time() - t0}]
-        best = (curve[0]['val'], 0, copy.deepcopy(tr.actor.state_dict()))
-        print(f'round 0: validation {curve[0]["val"]:.3f}', file=sys.stderr, flush=True)
-    else:                     # an interrupted run with this config: go on after its last round
-        curve, best = state['curve'], state['best']
-        t0 -= curve[-1]['wall_s']
-        tr.actor.load_state_dict(state['actor'])
-        tr.opt_a.load_state_dict(state['opt'])
-        tr.demo = state['demo']
-        tr.gen.set_state(state['gen'])
-        tr.np_rng.bit_generator.state = state['np_rng']
-        print(f'trial_distill: resuming after round {curve[-1]["round"]} ({rounds_path(cfg)})', file=sys.stderr, flush=True)
-    for r in range(curve[-1]['round'] + 1, cfg.rounds + 1):
-        tr.add_demonstrations(teacher, driver=tr.policy(), round_=r)
-        tr.cloning_steps(cfg.steps, anchor=anchor, anchor_weight=cfg.anchor_kl)
-        v = val(tr.policy())
-        curve.append({'round': r, 'rows': int(len(tr.demo['teacher'])), 'val': v, 'wall_s': time.time() - t0})
-        print(f'round {r}: {curve[-1]["rows"]} rows, validation {v:.3f} ({time.time() - t0:.0f} s)',
-              file=sys.stderr, flush=True)
-        if v < best[0]:
-            best = (v, r, copy.deepcopy(tr.actor.state_dict()))
-        save_rounds(cfg, {'config': asdict(cfg), 'curve': curve, 'best': best, 'actor': tr.actor.state_dict(),
-                          'opt': tr.opt_a.state_dict(), 'demo': tr.demo, 'gen': tr.gen.get_state(),
-                          'np_rng': tr.np_rng.bit_generator.state})
-    tr.actor.load_state_dict(best[2])
+    # the checkpoint's own training config with this trial's distillation settings
+    card_tc = TrainConfig.from_dict({k: v for k, v in (card.get('train_config') or {}).items()
+                                     if k in {f.name for f in fields(TrainConfig)}})
+    tc = TrainConfig.from_dict({'imitation_rows': cfg.rows, 'map': cfg.map, 'num_robots': cfg.num_robots,
+                                'horizon': cfg.horizon, 'distill_rounds': cfg.rounds, 'distill_samples': cfg.samples,
+                                'distill_min_gain': cfg.min_gain, 'distill_demo_episodes': cfg.demo_episodes,
+                                'distill_steps': cfg.steps, 'distill_lr': cfg.lr, 'distill_anchor_kl': cfg.anchor_kl,
+                                'distill_val_episodes': cfg.val_episodes, 'distill_val_seed': cfg.val_seed,
+                                'distill_seed': cfg.seed}, card_tc)
+    if state is not None:
+        print(f'trial_distill: resuming ({rounds_path(cfg)})', file=sys.stderr, flush=True)
+    res = distill(tc, topo, actor, log=lambda s: print(s, file=sys.stderr, flush=True), state=state,
+                  on_round=lambda st: save_rounds(cfg, {'config': asdict(cfg), **st}))
+    actor.load_state_dict(res['state_dict'])
+    from stage_planner.learning.learned_policy import LearnedPolicy
+    from stage_planner.core.observation import MapStatic
+    distilled = LearnedPolicy(actor, MapStatic.from_topo(topo), tc.structure_blind)
     final = {who: evaluate(topo, pol, cfg.episodes, cfg.eval_seed, cfg.eval_batch).capture_times.astype(float)
-             for who, pol in (('base', base), ('distilled', tr.policy()))}
+             for who, pol in (('base', base), ('distilled', distilled))}
     d_mean, d_half = mean_ci95(final['distilled'] - final['base'])
     rec = {'config': asdict(cfg), 'machine': machine_info(), 'git_commit': commit, 'wall_s': time.time() - t0,
-           'kept_round': best[1], 'curve': curve,
+           'kept_round': res['kept_round'], 'curve': res['curve'],
            **{who: dict(zip(('mean', 'ci95'), mean_ci95(ct))) for who, ct in final.items()},
            'paired_difference': {'mean': d_mean, 'ci95': d_half},
            'benchmark_methods_same_episodes': same_episodes(cfg, cfg.episodes),
            'command': invocation('trial_distill.py', argv)}
     if cfg.out:
         os.makedirs(os.path.dirname(os.path.abspath(cfg.out)), exist_ok=True)
-        save_policy(os.path.splitext(cfg.out)[0] + '_actor.pt', tr.actor, topo, tc, wall_time_s=rec['wall_s'],
+        save_policy(os.path.splitext(cfg.out)[0] + '_actor.pt', actor, topo, tc, wall_time_s=rec['wall_s'],
                     extra={'trained_by': 'scripts/trial_distill.py', 'distilled_from': cfg.policy,
-                           'kept_round': best[1], 'git_commit': commit})
+                           'kept_round': res['kept_round'], 'git_commit': commit,
+                           'distill': card_block(tc, res, file_sha256(cfg.policy))})
         with open(cfg.out + '.tmp', 'w') as f:
             json.dump(rec, f, indent=1)
         os.replace(cfg.out + '.tmp', cfg.out)

@@ -25,3 +25,5 @@ imitation: milp            # cross-entropy to the receding-horizon MILP's action
 imitation_updates: 40      # ... decaying to 0 over the first 40 updates ...
 imitation_steps: 3         # ... with 3 extra cross-entropy steps per update meanwhile
 imitation_pretrain_steps: 300   # behaviour cloning of those demonstrations before the first rollout
+distill_rounds: 3          # then the rollout lookahead over the kept actor is distilled back into it (3 DAgger
+                           # rounds, KL-anchored to that actor; the best round on a validation list is kept)

@@ -4,8 +4,10 @@
                 [--seed S] [--updates K] [--max-minutes M] --out FILE.pt
 
 Without ``--config`` the recommended recipe ``config/train_default.yaml`` is used (the
-:class:`~stage_planner.learning.train_config.TrainConfig` defaults are the paper's method alone). The model card's ``eval.command`` is the ``stage-eval`` command that
-reproduces its ``eval.mean_capture_time`` exactly.
+:class:`~stage_planner.learning.train_config.TrainConfig` defaults are the paper's method alone):
+the policy gradient, then ``distill_rounds`` rounds of lookahead distillation on the kept actor
+(:mod:`stage_planner.learning.distill`; ``--distill-rounds 0`` skips it). The model card's
+``eval.command`` is the ``stage-eval`` command that reproduces its ``eval.mean_capture_time`` exactly.
 """
 from __future__ import annotations
 
@@ -158,17 +160,22 @@ def main(argv: Optional[List[str]] = None) -> int:
     except WorkerError as e:          # --workers > 1: another training process died (its traceback is above)
         return fail('stage-train', str(e), code=1)
     tr = res['trainer']
+    extra, wall = {**card_extra(res), 'best_periodic_eval': res['best_eval'].to_dict()}, res['wall_time']
+    if cfg.distill_rounds > 0:        # the recipe's last stage, on the kept actor
+        from stage_planner.learning.distill import card_block, distill
+        dres = distill(cfg, topo, tr.actor, log=lambda s: print(s, file=sys.stderr))
+        tr.actor.load_state_dict(dres['state_dict'])
+        extra['distill'], wall = card_block(cfg, dres), wall + dres['wall_s']
     fe = final_eval(cfg, topo, tr.policy(), args.out)
     opt = exact_optimum(topo)
     fe['exact_optimum'] = opt
     save_policy(args.out, tr.actor, topo, cfg, structure_blind=cfg.structure_blind,
-                wall_time_s=res['wall_time'], eval_result=fe, curve=res['curve'],
-                extra={**card_extra(res), 'best_periodic_eval': res['best_eval'].to_dict()})
+                wall_time_s=wall, eval_result=fe, curve=res['curve'], extra=extra)
     title = f'{topo.name} p={cfg.passable_prob} ablation={cfg.ablation} seed={cfg.seed}'
     write_curve(res['curve'], args.out[:-3], title, opt)
     print(f'stage-train: wrote {args.out} (+ .json, .curve.csv, .curve.png); greedy mean capture time '
           f'{fe["mean_capture_time"]:.3f} +- {fe["ci95"]:.3f} over {fe["episodes"]} episodes'
-          + (f', exact optimum {opt:.3f}' if opt is not None else '') + f', wall {res["wall_time"]:.0f} s',
+          + (f', exact optimum {opt:.3f}' if opt is not None else '') + f', wall {wall:.0f} s',
           file=sys.stderr)
     print(f'stage-train: reproduce with: {fe["command"]}', file=sys.stderr)
     return 0

@@ -35,6 +35,13 @@ class CheckpointError(ValueError):
     """A checkpoint cannot be used; ``str`` is one line naming the file and what is wrong."""
 
 
+def file_sha256(path: str) -> str:
+    """SHA-256 of a file's bytes (names the exact checkpoint a derived result was made from)."""
+    import hashlib
+    with open(path, 'rb') as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
 def card_path(pt_path: str) -> str:
     return pt_path[:-3] + '.json' if pt_path.endswith('.pt') else pt_path + '.json'
 

@@ -124,6 +124,18 @@ class TrainConfig:
     long_range: bool = True           # False: local GAT only (ablation "no long-range GAT")
     structure_blind: bool = False     # CE-PG-like baseline: observation shows the prior topology only
     ablation: str = 'none'            # none | no_bi_scale | no_long_range | no_counterfactual | no_entropy | structure_blind
+    # ---- distillation (learning/distill.py: after the policy gradient, on the kept actor)
+    distill_rounds: int = 0           # DAgger rounds of the rollout lookahead over the trained actor (the fixed teacher)
+                                      # distilled back into it; the best round on the validation list is kept; 0: off
+    distill_samples: int = 16         # lookahead graphs per candidate move (16: every outcome of up to 4 unknown edges)
+    distill_min_gain: float = 0.05    # the teacher leaves the trained actor's move only for a gain above this (moves)
+    distill_demo_episodes: int = 128  # greedy episodes of the current actor whose states the teacher labels, per round
+    distill_steps: int = 50           # cross-entropy steps after each round, on all rows so far (imitation_rows each)
+    distill_lr: float = 1e-4          # actor learning rate (head and encoder) while distilling
+    distill_anchor_kl: float = 1.0    # weight of KL(trained actor || actor) on the same rows in every step (0: none)
+    distill_val_episodes: int = 1000  # episodes of the validation list that selects the round kept
+    distill_val_seed: int = 11        # that list's evaluation seed (neither a training evaluation's nor the benchmark's)
+    distill_seed: int = 0             # seeds the distillation's demonstration episodes, lookahead draws and row sampling
     # ---- evaluation
     eval_every: int = 20              # greedy evaluation every K updates (best checkpoint kept)
     eval_episodes: int = 1000         # episodes per periodic greedy evaluation
@@ -213,6 +225,12 @@ class TrainConfig:
             (self.ablation in ABLATIONS, f'ablation must be one of {", ".join(ABLATIONS)}'),
             (min(self.lr_actor, self.lr_critic, self.lr_encoder) > 0, 'learning rates must be > 0'),
             (self.eval_every >= 1 and self.eval_episodes >= 1, 'eval_every and eval_episodes must be >= 1'),
+            (self.distill_rounds >= 0, 'distill_rounds must be >= 0'),
+            (min(self.distill_samples, self.distill_demo_episodes, self.distill_val_episodes) >= 1
+             and self.distill_steps >= 0,
+             'distill_samples, distill_demo_episodes and distill_val_episodes must be >= 1, distill_steps >= 0'),
+            (self.distill_lr > 0, 'distill_lr must be > 0'),
+            (self.distill_min_gain >= 0 and self.distill_anchor_kl >= 0, 'distill_min_gain and distill_anchor_kl must be >= 0'),
         ]
         for ok, msg in checks:
             if not ok:
