@@ -293,16 +293,19 @@ def save_distilled(path: str, src: str, tc, topo, res: dict) -> None:
 
 
 def trained_with(path: str, tc) -> bool:
-    """True when the checkpoint at ``path`` exists with a model card whose training config is ``tc``:
-    a policy trained with another recipe or budget is trained again, never reused."""
+    """True when the checkpoint at ``path`` exists with a model card whose training config is ``tc``
+    (but for the distillation's settings): a policy trained with another recipe or budget is trained
+    again, never reused."""
     from stage_planner.learning.checkpoint import card_path, read_card
     if not (os.path.isfile(path) and os.path.isfile(card_path(path))):
         return False
+    from stage_planner.learning.distill import DISTILL_FIELDS
     card = read_card(path).get('train_config') or {}
     want = json.loads(json.dumps(dataclasses.asdict(tc)))
     # fields both know (a field added later, with a default that keeps the old behaviour, or one
-    # deleted since, changes nothing); the map is named by the path, however spelled
-    shared = (set(card) & set(want)) - {'map'}
+    # deleted since, changes nothing); the map is named by the path, however spelled; the
+    # distillation's own settings are checked by distilled_from, not here
+    shared = (set(card) & set(want)) - {'map', *DISTILL_FIELDS}
     return bool(shared) and all(card[k] == want[k] for k in shared)
 
 

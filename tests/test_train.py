@@ -65,6 +65,10 @@ def test_validate():
     (['--imitation', 'exact'], 'imitation must be'),
     (['--workers', '0'], 'workers must be >= 1'),
     (['--workers', '9', '--batch-episodes', '8'], 'workers must be >= 1 and <= batch_episodes'),
+    (['--distill-rounds', '-1'], 'distill_rounds must be >= 0'),
+    (['--distill-lr', '0'], 'distill_lr must be > 0'),
+    (['--distill-samples', '0'], 'distill_samples'),
+    (['--distill-anchor-kl', '-1'], 'distill_anchor_kl must be >= 0'),
 ])
 def test_cli_bad_flags_one_line_exit_2(tmp_path, capsys, argv, words):
     out = str(tmp_path / 'x.pt')
@@ -98,7 +102,7 @@ def test_field_flags_override_the_recipe_and_unset_ones_leave_it():
                                              '--lr-actor', '1e-4', '--dagger-rounds', '2'])
     cfg = train_cli.config_from_args(a)
     assert (cfg.anchor_kl, cfg.team_distance, cfg.lr_actor, cfg.dagger_rounds) == (0.5, False, 1e-4, 2)
-    assert recipe.team_distance and recipe.imitation == 'milp'
+    assert recipe.team_distance and recipe.imitation == 'milp' and recipe.distill_rounds == 3
     changed = {k for k, v in cfg.to_dict().items() if v != recipe.to_dict()[k]}
     assert changed == {'anchor_kl', 'team_distance', 'lr_actor', 'dagger_rounds'} - \
         {k for k in ('dagger_rounds',) if recipe.dagger_rounds == 2}
