@@ -14,7 +14,7 @@ the same checkpoint has already computed that result. For each record given, thi
 * the kept actor scores the record's validation value for its round, re-evaluated here;
 
 then writes ``policies/<map>/stage_n<N>_s<seed>.pt`` exactly as the benchmark's own distillation
-would (``run_benchmarks.save_distilled``; the policy-gradient checkpoint moves to ``..._pg.pt``
+would (``stage_planner.learning.distill.save_distilled``; the policy-gradient checkpoint moves to ``..._pg.pt``
 first). A record that fails a check is named with the reason and nothing is written for it.
 
     python scripts/adopt_distilled.py results/learner_trials/distill_*_g005_kl1*.json [run_benchmarks flags]
@@ -87,7 +87,7 @@ def adopt(path: str, bench: rb.BenchConfig) -> str:
     from stage_planner.core.evaluate import evaluate
     from stage_planner.core.observation import MapStatic
     from stage_planner.learning.checkpoint import load_checkpoint
-    from stage_planner.learning.distill import VAL_BATCH
+    from stage_planner.learning.distill import VAL_BATCH, save_distilled
     from stage_planner.learning.learned_policy import LearnedPolicy
     with open(path) as f:
         rec = json.load(f)
@@ -107,7 +107,7 @@ def adopt(path: str, bench: rb.BenchConfig) -> str:
     rb.move_pg_checkpoint(final, tc)
     res = {'state_dict': actor.state_dict(), 'kept_round': kept, 'curve': rec['curve'],
            'wall_s': rec['curve'][-1]['wall_s']}
-    rb.save_distilled(final, rb.pg_path(final, tc), tc, topo, res)
+    save_distilled(final, rb.pg_path(final, tc), tc, topo, res)
     return f'{rb.repo_path(final)}: round {kept} of {path} (validation {v:.3f})'
 
 

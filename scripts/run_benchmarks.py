@@ -275,23 +275,6 @@ def move_pg_checkpoint(path: str, tc) -> None:
     os.remove(card_path(path))
 
 
-def save_distilled(path: str, src: str, tc, topo, res: dict) -> None:
-    """Write the distillation ``res`` (:func:`stage_planner.learning.distill.distill`) of the
-    checkpoint ``src`` to ``path``: its card is ``src``'s training record plus the ``distill`` block."""
-    from stage_planner.learning.checkpoint import file_sha256, load_checkpoint, read_card, save_policy
-    from stage_planner.learning.distill import card_block
-    actor, card = load_checkpoint(src, topo)
-    actor.load_state_dict(res['state_dict'])
-    own = {'format', 'format_version', 'checkpoint', 'map', 'obs_version', 'architecture', 'train_config', 'seed',
-           'git_commit', 'wall_time_s', 'machine', 'eval', 'curve'}
-    pg = {'checkpoint': os.path.basename(src), 'git_commit': card.get('git_commit'),
-          'wall_time_s': card.get('wall_time_s'), 'machine': card.get('machine')}
-    save_policy(path, actor, topo, tc, wall_time_s=(card.get('wall_time_s') or 0.0) + res['wall_s'],
-                curve=card.get('curve'),
-                extra={**{k: v for k, v in card.items() if k not in own}, 'policy_gradient': pg,
-                       'distill': card_block(tc, res, file_sha256(src))})
-
-
 def trained_with(path: str, tc) -> bool:
     """True when the checkpoint at ``path`` exists with a model card whose training config is ``tc``
     (but for the distillation's settings): a policy trained with another recipe or budget is trained
@@ -299,14 +282,7 @@ def trained_with(path: str, tc) -> bool:
     from stage_planner.learning.checkpoint import card_path, read_card
     if not (os.path.isfile(path) and os.path.isfile(card_path(path))):
         return False
-    from stage_planner.learning.distill import DISTILL_FIELDS
-    card = read_card(path).get('train_config') or {}
-    want = json.loads(json.dumps(dataclasses.asdict(tc)))
-    # fields both know (a field added later, with a default that keeps the old behaviour, or one
-    # deleted since, changes nothing); the map is named by the path, however spelled; the
-    # distillation's own settings are checked by distilled_from, not here
-    shared = (set(card) & set(want)) - {'map', *DISTILL_FIELDS}
-    return bool(shared) and all(card[k] == want[k] for k in shared)
+    return tc.trained_like(read_card(path).get('train_config') or {})
 
 
 def is_current(cfg: BenchConfig, row: dict, map_name: str) -> bool:
@@ -383,9 +359,8 @@ def run_task(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optiona
             extra.update({'updates_run': card.get('updates_run'), 'episodes_trained': card.get('episodes_trained'),
                           'train_wall_s': card.get('wall_time_s'), 'reused_checkpoint': True})
         if src != path and not distilled_from(path, src, tc):
-            from stage_planner.learning.distill import distill
-            res = distill(tc, topo, load_checkpoint(src, topo)[0])
-            save_distilled(path, src, tc, topo, res)
+            from stage_planner.learning.distill import distill, save_distilled
+            save_distilled(path, src, tc, topo, distill(tc, topo, load_checkpoint(src, topo)[0]))
         if src != path:
             extra.update(distill_wall_s=read_card(path)['distill']['wall_s'],
                          distill_kept_round=read_card(path)['distill']['kept_round'])

@@ -4,7 +4,10 @@ the shipped planners (all by the one evaluator, so the numbers are comparable).
     python scripts/seed_trials.py [--config FILE.yaml] --map MAP [--passable-prob P] [--num-robots N]
         [--horizon T] --seeds 0 1 2 3 4 --out results/learner_trials/NAME [--jobs 2]
 
-Resumable: a seed whose ``<out>/s<seed>.pt`` and card exist is not trained again. Writes
+Resumable: a seed whose ``<out>/s<seed>.pt`` and card exist is not trained again; if it was
+trained before the config distilled (``distill_rounds`` > 0, its card without ``distill``, the same
+training config otherwise), ``stage-distill`` adds that stage, as ``stage-train`` would have ended
+(the policy-gradient checkpoint stays as ``s<seed>_pg.pt``). Writes
 ``<out>/README.md``: per seed the card's mean +- ci95 (its ``stage-eval`` command), the training
 wall time and updates, and the gap to the exact optimum where the map allows one.
 """
@@ -16,6 +19,7 @@ import os
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
+from typing import Optional
 
 from topo_map.loader import add_override_args, override_flags, overrides_from_args
 
@@ -31,10 +35,44 @@ def overrides(a) -> list:
     return override_flags(overrides_from_args(a))
 
 
+def config_for(a, seed: int):
+    """The TrainConfig ``stage-train`` runs for this seed (the YAML, the map and its overrides, the seed)."""
+    from stage_planner.learning.train_config import TrainConfig
+    ov = overrides_from_args(a)
+    return TrainConfig.from_dict({'map': a.map, 'passable_prob': ov.passable_prob, 'num_robots': ov.num_robots,
+                                  'horizon': ov.horizon, 'seed': seed}, TrainConfig.from_yaml(a.config))
+
+
+def distill_seed(a, seed: int, pt: str) -> Optional[str]:
+    """A seed trained before its recipe distilled (a card without ``distill``, the same training
+    config otherwise) gets the distillation stage, as ``stage-train`` would have ended: the checkpoint
+    moves to ``s<seed>_pg.*`` and ``stage-distill`` writes ``s<seed>.pt``. None when there is nothing to do."""
+    card = json.load(open(pt[:-3] + '.json'))
+    cfg = config_for(a, seed)
+    if cfg.distill_rounds == 0 or 'distill' in card:
+        return None
+    if not cfg.trained_like(card.get('train_config') or {}):
+        return f'seed {seed}: {os.path.relpath(pt, REPO)} was trained with another config: move it away to train it again'
+    pg = pt[:-3] + '_pg'
+    for ext in ('.pt', '.json', '.curve.csv', '.curve.png', '.log'):
+        if os.path.exists(pt[:-3] + ext):
+            os.replace(pt[:-3] + ext, pg + ext)
+    cmd = [sys.executable, '-m', 'stage_planner.cli.distill', '--config', a.config, '--policy', os.path.relpath(pg + '.pt', REPO),
+           '--out', os.path.relpath(pt, REPO)]
+    with open(pt[:-3] + '.log', 'w') as log:
+        rc = subprocess.call(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    return f'seed {seed}: distilled {os.path.relpath(pg + ".pt", REPO)}, exit {rc}'
+
+
 def train_seed(a, seed: int) -> str:
     pt = os.path.join(a.out, f's{seed}.pt')
+    pg = pt[:-3] + '_pg.pt'
+    if os.path.isfile(pg) and not os.path.isfile(pt[:-3] + '.json'):     # an interrupted distillation
+        for ext in ('.pt', '.json', '.curve.csv', '.curve.png', '.log'):
+            if os.path.exists(pg[:-3] + ext):
+                os.replace(pg[:-3] + ext, pt[:-3] + ext)
     if os.path.isfile(pt) and os.path.isfile(pt[:-3] + '.json'):
-        return f'seed {seed}: done already'
+        return distill_seed(a, seed, pt) or f'seed {seed}: done already'
     cmd = [sys.executable, '-m', 'stage_planner.cli.train', '--config', a.config, '--map', a.map, *overrides(a),
            '--seed', str(seed), '--no-progress', '--out', os.path.relpath(pt, REPO)]
     with open(pt[:-3] + '.log', 'w') as log:
@@ -51,22 +89,27 @@ def table(a) -> str:
         c = json.load(open(p))
         ev = c['eval']
         opt = ev.get('exact_optimum') if ev.get('exact_optimum') is not None else opt
-        rows.append((seed, ev, c.get('wall_time_s'), c.get('updates_run')))
+        rows.append((seed, ev, c.get('wall_time_s'), c.get('updates_run'), (c.get('distill') or {}).get('kept_round')))
     lines = [f'# Seed trials: `{os.path.relpath(a.config, REPO)}` on {a.map} {" ".join(overrides(a))}', '',
              f'Produced by `python scripts/seed_trials.py --config {os.path.relpath(a.config, REPO)} --map {a.map} '
              f'{" ".join(overrides(a))} --seeds {" ".join(map(str, a.seeds))} --out {os.path.relpath(a.out, REPO)}` '
              f'on {describe()}.', '']
+    if any(os.path.isfile(os.path.join(a.out, f's{seed}_pg.pt')) for seed in a.seeds):
+        lines += ['Seeds trained before the config distilled got that stage afterwards, by `stage-distill --config '
+                  f'{os.path.relpath(a.config, REPO)}` on the checkpoint (kept as `s<seed>_pg.pt`, its training log '
+                  '`s<seed>_pg.log`): the same policy as one `stage-train` run with the config (tests/test_distill.py).', '']
     if opt is not None:
         lines.append(f'Exact optimum (`stage-exact`): {opt:.3f}.')
         lines.append('')
-    lines += ['| seed | mean capture time | ci95 | vs optimum | training wall (s) | updates | reproduce |',
-              '| --- | --- | --- | --- | --- | --- | --- |']
+    lines += ['| seed | mean capture time | ci95 | vs optimum | training wall (s) | updates | distillation round kept | reproduce |',
+              '| --- | --- | --- | --- | --- | --- | --- | --- |']
     near = 0
-    for seed, ev, wall, upd in rows:
+    for seed, ev, wall, upd, kept in rows:
         gap = '' if opt is None else f'{100 * (ev["mean_capture_time"] / opt - 1):+.1f} %'
         near += opt is not None and ev['mean_capture_time'] <= opt * (1 + WITHIN)
+        kept = 'not distilled' if kept is None else (f'{kept} (the trained actor)' if kept == 0 else str(kept))
         lines.append(f'| {seed} | {ev["mean_capture_time"]:.3f} | {ev["ci95"]:.3f} | {gap} | '
-                     f'{wall:.0f} | {upd} | `{ev["command"]}` |')
+                     f'{wall:.0f} | {upd} | {kept} | `{ev["command"]}` |')
     if opt is not None:
         lines += ['', f'Seeds within {WITHIN:.0%} of the optimum: **{near} of {len(rows)}**.']
     return '\n'.join(lines) + '\n'

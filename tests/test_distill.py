@@ -83,6 +83,18 @@ def test_stage_train_with_distillation_equals_training_then_distilling_the_check
     assert _same(res['state_dict'], load_checkpoint(both, topo)[0].state_dict())
     assert [c['val'] for c in res['curve']] == [c['val'] for c in card['distill']['curve']]
     assert res['kept_round'] == card['distill']['kept_round']
+    # stage-distill on the checkpoint writes that same policy, with the same card evaluation
+    from stage_planner.cli import distill as distill_cli
+    after = str(tmp_path / 'after.pt')
+    r = main_in_process(distill_cli.main, ['--policy', pg, '--out', after, '--distill-rounds', '2',
+                                           *TRAIN[TRAIN.index('--distill-demo-episodes'):-1]])
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert _same(load_checkpoint(after, topo)[0].state_dict(), load_checkpoint(both, topo)[0].state_dict())
+    ac = read_card(after)
+    assert {k: v for k, v in ac['eval'].items() if k != 'command'} == \
+        {k: v for k, v in card['eval'].items() if k != 'command'}
+    assert ac['eval']['command'] == card['eval']['command'].replace(both, after)
+    assert ac['distill']['source_sha256'] == file_sha256(pg) and ac['policy_gradient']['checkpoint'] == 'pg.pt'
 
 
 def _yaml(path, **over):
@@ -155,3 +167,73 @@ def test_adopt_refuses_a_record_of_another_checkpoint_in_one_line_and_writes_not
     assert sorted(p for p in tmp_path.rglob('*')) == before
     r = main_in_process(adopt.main, [str(rec), '--bogus'])
     assert r.returncode == 2 and 'unrecognized arguments: --bogus' in r.stderr
+
+
+def _distill_cli(args):
+    from stage_planner.cli import distill as distill_cli
+    return main_in_process(distill_cli.main, args)
+
+
+@pytest.fixture
+def distilled_card(tmp_path):
+    """A copy of the simple-case policy whose card says it is distilled already."""
+    import shutil
+    pt = tmp_path / 'done.pt'
+    shutil.copy(P05, pt)
+    card = json.load(open(P05[:-3] + '.json'))
+    (tmp_path / 'done.json').write_text(json.dumps(dict(card, distill={'kept_round': 1})))
+    return str(pt)
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--policy', 'nowhere.pt'], 'nowhere.pt does not exist'),
+    (['--policy', 'policies/simple_case/p05.json'], '--policy must end in .pt'),
+    (['--policy', P05, '--distill-rounds', '0'], 'distill_rounds must be >= 1 for stage-distill'),
+    (['--policy', P05, '--distill-lr', '-1'], 'distill_lr must be > 0'),
+    (['--policy', P05, '--map', 'office'], 'trained for map'),
+    (['--policy', P05, '--map', 'no_such_map'], 'no_such_map'),
+    (['--policy', P05, '--horizon', '0'], 'horizon'),
+    (['--policy', P05, '--config', '/nonexistent.yaml'], 'cannot read'),
+    (['--policy', P05, '--distill-steps', 'many'], '--distill-steps'),
+])
+def test_stage_distill_bad_input_is_one_line_and_writes_nothing(tmp_path, args, words):
+    out = tmp_path / 'out.pt'
+    r = _distill_cli(args + ['--out', str(out)])
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and words in lines[0], r.stderr
+    assert not os.listdir(tmp_path)
+
+
+def test_stage_distill_refuses_its_own_input_and_a_distilled_checkpoint(tmp_path, distilled_card):
+    before = sorted(os.listdir(tmp_path))
+    for args, words in ((['--policy', distilled_card, '--out', distilled_card], '--out must not be --policy'),
+                        (['--policy', distilled_card, '--out', str(tmp_path / 'again.pt')], 'is distilled already'),
+                        (['--policy', P05, '--out', str(tmp_path / 'no' / 'x.pt')], 'does not exist')):
+        r = _distill_cli(args)
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and words in r.stderr, r.stderr
+    assert sorted(os.listdir(tmp_path)) == before
+
+
+@pytest.mark.slow
+def test_seed_trials_adds_the_distillation_to_seeds_trained_before_the_config_distilled(tmp_path):
+    seed_trials = load_script('seed_trials')
+    tiny = {'updates': 2, 'batch_episodes': 4, 'eval_every': 1, 'eval_episodes': 10, 'final_eval_episodes': 20}
+    plain = _yaml(tmp_path / 'plain.yaml', **tiny)
+    distilling = _yaml(tmp_path / 'distil.yaml', **tiny, **TINY)
+    other = _yaml(tmp_path / 'other.yaml', **dict(tiny, updates=3), **TINY)
+    out = tmp_path / 'trial'
+    args = ['--map', 'simple_case', '--horizon', '20', '--seeds', '0', '--out', str(out)]
+    r = main_in_process(seed_trials.main, ['--config', plain] + args)
+    assert r.returncode == 0 and 'not distilled' in (out / 'README.md').read_text(), r.stdout
+    sha = file_sha256(str(out / 's0.pt'))
+    r = main_in_process(seed_trials.main, ['--config', other] + args)        # another training: not touched
+    assert 'trained with another config' in r.stdout and not (out / 's0_pg.pt').exists()
+    r = main_in_process(seed_trials.main, ['--config', distilling] + args)
+    assert r.returncode == 0 and 'seed 0: distilled' in r.stdout and 'exit 0' in r.stdout, r.stdout
+    card = read_card(str(out / 's0.pt'))
+    assert file_sha256(str(out / 's0_pg.pt')) == sha and card['distill']['source_sha256'] == sha
+    assert (out / 's0_pg.log').exists() and 'stage-distill: wrote' in (out / 's0.log').read_text()
+    md = (out / 'README.md').read_text()
+    assert 'by `stage-distill --config' in md and 'not distilled' not in md
+    r = main_in_process(seed_trials.main, ['--config', distilling] + args)   # done: nothing more
+    assert 'seed 0: done already' in r.stdout and file_sha256(str(out / 's0_pg.pt')) == sha

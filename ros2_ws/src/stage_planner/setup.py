@@ -39,6 +39,7 @@ setup(
     entry_points={
         'console_scripts': [
             'stage-train = stage_planner.cli.train:main',
+            'stage-distill = stage_planner.cli.distill:main',
             'stage-eval = stage_planner.cli.eval:main',
             'stage-exact = stage_planner.cli.exact:main',
             'stage-planner = stage_planner.ros.planner_node:main',

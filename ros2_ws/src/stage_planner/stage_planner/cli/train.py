@@ -60,15 +60,16 @@ def _none_or(conv):
     return parse
 
 
-def add_field_args(ap) -> None:
+def add_field_args(ap, only: Optional[tuple] = None) -> None:
     """One flag per remaining TrainConfig field (``--lr-actor``, ``--team-distance`` /
-    ``--no-team-distance``, ``--imitation none``, ...), help text = the field's doc; a flag not given
-    is absent from the namespace (``SUPPRESS``), so it leaves the config's value."""
+    ``--no-team-distance``, ``--imitation none``, ...; with ``only``, those fields alone), help text =
+    the field's doc; a flag not given is absent from the namespace (``SUPPRESS``), so it leaves the
+    config's value."""
     docs = field_help()
     g = ap.add_argument_group('TrainConfig fields (each overrides --config; defaults: the recipe YAML, else the '
                               'dataclass value shown)')
     for f in fields(TrainConfig):
-        if f.name in _OWN_FLAGS:
+        if f.name in _OWN_FLAGS or (only is not None and f.name not in only):
             continue
         d = f.default
         kw = dict(default=argparse.SUPPRESS, dest=f'field_{f.name}', help=f'{docs.get(f.name, "")} [dataclass: {d!r}]')

@@ -48,6 +48,11 @@ def card_path(pt_path: str) -> str:
 
 
 
+# the keys save_policy writes itself (the rest of a card is its caller's ``extra``)
+CARD_KEYS = ('format', 'format_version', 'checkpoint', 'map', 'obs_version', 'architecture', 'train_config', 'seed',
+             'git_commit', 'wall_time_s', 'machine', 'eval', 'curve')
+
+
 def save_policy(path: str, actor: Actor, topo, train_config=None, structure_blind: bool = False,
                 wall_time_s: Optional[float] = None, eval_result: Optional[dict] = None,
                 curve: Optional[list] = None, extra: Optional[dict] = None) -> dict:

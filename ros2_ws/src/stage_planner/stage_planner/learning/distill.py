@@ -100,3 +100,21 @@ def card_block(cfg: TrainConfig, res: dict, source_sha256: Optional[str] = None)
     if source_sha256 is not None:
         out['source_sha256'] = source_sha256
     return out
+
+
+def save_distilled(path: str, src: str, cfg: TrainConfig, topo, res: dict, eval_result: Optional[dict] = None) -> dict:
+    """Write the distillation ``res`` of the checkpoint ``src`` to ``path`` (``.pt`` + card): the card
+    is ``src``'s training record (its curve, wall time, extras) with ``cfg`` as the training config,
+    the ``distill`` block (:func:`card_block`, naming ``src``'s SHA-256) and ``policy_gradient``
+    (where the policy-gradient checkpoint is and what it cost). Returns the card."""
+    import os
+    from stage_planner.learning.checkpoint import CARD_KEYS, file_sha256, load_checkpoint, save_policy
+    actor, card = load_checkpoint(src, topo)
+    actor.load_state_dict(res['state_dict'])
+    pg = {'checkpoint': os.path.basename(src), 'git_commit': card.get('git_commit'),
+          'wall_time_s': card.get('wall_time_s'), 'machine': card.get('machine')}
+    return save_policy(path, actor, topo, cfg, structure_blind=cfg.structure_blind,
+                       wall_time_s=(card.get('wall_time_s') or 0.0) + res['wall_s'], eval_result=eval_result,
+                       curve=card.get('curve'),
+                       extra={**{k: v for k, v in card.items() if k not in CARD_KEYS}, 'policy_gradient': pg,
+                              'distill': card_block(cfg, res, file_sha256(src))})

@@ -178,6 +178,16 @@ class TrainConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def trained_like(self, recorded: dict) -> bool:
+        """True when ``recorded`` (a model card's ``train_config``) trains as this config does: the
+        fields both know are equal (a field added later, with a default that keeps the old behaviour,
+        or one deleted since, changes nothing), except the map (named by a path, however spelled) and
+        the distillation's settings (a stage after training, checked on its own)."""
+        import json
+        want = json.loads(json.dumps(asdict(self)))
+        shared = (set(recorded) & set(want)) - {'map'} - {k for k in want if k.startswith('distill_')}
+        return bool(shared) and all(recorded[k] == want[k] for k in shared)
+
     def map_argv(self) -> list:
         """``--map`` and the scenario-override flags that load this config's map (for commands)."""
         return ['--map', self.map, *override_flags(ScenarioOverrides(self.passable_prob, self.num_robots, self.horizon))]
