@@ -32,7 +32,7 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))   # run_benchmarks, beside this script
 import run_benchmarks as rb  # noqa: E402
 
-POLICY = re.compile(r'^stage_n(?P<n>\d+)_s(?P<seed>\d+)\.pt$')
+POLICY = re.compile(r'^stage_n(?P<n>\d+)_s(?P<seed>\d+)(_pg)?\.pt$')
 
 
 def check_record(rec: dict, actor_path: str, bench: rb.BenchConfig):
@@ -44,13 +44,14 @@ def check_record(rec: dict, actor_path: str, bench: rb.BenchConfig):
     m = POLICY.match(os.path.basename(c['policy']))
     map_name, N, seed = c['map'], int(m['n']) if m else -1, int(m['seed']) if m else -1
     final = rb.policy_path(bench, map_name, N, 'stage', seed)
-    if not m or os.path.realpath(os.path.join(rb.REPO, c['policy'])) != os.path.realpath(final):
+    tc = rb.learned_config(bench, map_name, 'stage', seed)
+    given = os.path.realpath(os.path.join(rb.REPO, c['policy']))
+    if not m or given not in (os.path.realpath(final), os.path.realpath(rb.pg_path(final, tc))):
         raise ValueError(f'it distilled {c["policy"]}, not a STAGE checkpoint of this benchmark '
-                         f'(<policies>/<map>/stage_n<N>_s<seed>.pt)')
+                         f'(<policies>/<map>/stage_n<N>_s<seed>[_pg].pt)')
     if c['num_robots'] != N or c['horizon'] != bench.horizon:
         raise ValueError(f'its team size / horizon ({c["num_robots"]}, {c["horizon"]}) are not the checkpoint\'s '
                          f'benchmark configuration (N={N}, T={bench.horizon})')
-    tc = rb.learned_config(bench, map_name, 'stage', seed)
     trial = {'distill_rounds': c['rounds'], 'distill_samples': c['samples'], 'distill_min_gain': c['min_gain'],
              'distill_demo_episodes': c['demo_episodes'], 'distill_steps': c['steps'], 'distill_lr': c['lr'],
              'distill_anchor_kl': c['anchor_kl'], 'distill_val_episodes': c['val_episodes'],

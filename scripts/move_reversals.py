@@ -19,6 +19,7 @@ import argparse
 import glob
 import json
 import os
+import re
 import sys
 import time
 from typing import Dict, List
@@ -85,8 +86,9 @@ def main(argv=None) -> int:
     done: Dict[str, dict] = json.load(open(jpath)) if os.path.isfile(jpath) else {}
     for (m, N), topo in topos.items():
         name = os.path.splitext(os.path.basename(m))[0]
-        runs = sorted(glob.glob(os.path.join(a.policies, name, f'stage_n{N}_s*.pt'))) + ['baseline:milp',
-                                                                                       'baseline:optimistic']
+        # the benchmark's STAGE policies (not the policy-gradient checkpoints beside them, ``_pg.pt``)
+        runs = sorted(p for p in glob.glob(os.path.join(a.policies, name, f'stage_n{N}_s*.pt'))
+                      if re.fullmatch(rf'stage_n{N}_s\d+\.pt', os.path.basename(p))) + ['baseline:milp', 'baseline:optimistic']
         for spec in runs:
             who = os.path.relpath(spec, REPO) if spec.endswith('.pt') else spec
             key = f'{name}|{N}|{who}|{a.episodes}'

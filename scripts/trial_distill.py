@@ -15,7 +15,7 @@ result as without the interruption), and the file goes once the record is writte
 This measures whether one policy-improvement step survives distillation: if the distilled actor
 keeps most of the lookahead's gain at the actor's speed, the recipe can end with it.
 
-    python scripts/trial_distill.py --map museum --num-robots 2 --policy policies/museum/stage_n2_s0.pt \\
+    python scripts/trial_distill.py --map museum --num-robots 2 --policy policies/museum/stage_n2_s0_pg.pt \\
         --out results/learner_trials/distill_museum_n2_s0.json
 """
 from __future__ import annotations
