@@ -237,3 +237,15 @@ def test_seed_trials_adds_the_distillation_to_seeds_trained_before_the_config_di
     assert 'by `stage-distill --config' in md and 'not distilled' not in md
     r = main_in_process(seed_trials.main, ['--config', distilling] + args)   # done: nothing more
     assert 'seed 0: done already' in r.stdout and file_sha256(str(out / 's0_pg.pt')) == sha
+
+
+def test_tabulate_distill_averages_the_seeds_of_a_configuration(tmp_path):
+    recs = [os.path.join(REPO, 'results', 'learner_trials', f'distill_office_n5_s{s}_g005_kl1.json') for s in range(3)]
+    out = tmp_path / 't.md'
+    r = main_in_process(load_script('tabulate_distill').main, recs + [recs[0][:-5] + '_actor.json', '--out', str(out)])
+    assert r.returncode == 0, r.stderr
+    after = [json.load(open(p))['distilled']['mean'] for p in recs]
+    before = [json.load(open(p))['base']['mean'] for p in recs]
+    row = next(l for l in out.read_text().splitlines() if l.startswith('| office | 5 | 3 |'))
+    assert row.split(' | ')[3:5] == [f'{sum(before) / 3:.2f}', f'{sum(after) / 3:.2f}']
+    assert main_in_process(load_script('tabulate_distill').main, [str(tmp_path / 'none.json')]).returncode == 2
