@@ -60,10 +60,11 @@ def fresh_eval(cfg: FreshConfig, row: dict, done: dict, method: str = '') -> dic
     """The fresh-list evaluation of a learned result row's policy, or (``method``) of that planner
     on the row's map and team; reused from ``done`` when seed, episodes and checkpoint are the same."""
     from stage_planner.core.evaluate import eval_record, evaluate
+    from stage_planner.learning.checkpoint import file_sha256
     seed, episodes, batch = cfg.fresh_seed, cfg.fresh_episodes, cfg.bench.eval_batch
     key = fresh_key(row, method)
     want = {'seed': seed, 'episodes': episodes, 'batch': batch,
-            'sha': None if method else rb.file_sha256(os.path.join(REPO, row['policy']))[:16]}
+            'sha': None if method else file_sha256(os.path.join(REPO, row['policy']))[:16]}
     if key in done and all(done[key].get(k) == v for k, v in want.items()) and 'capture_times' in done[key]:
         return done[key]
     topo = rb.topo_for(row['map_arg'], row['team_size'], row['horizon'])

@@ -6,7 +6,8 @@
   trainer), and only stage_planner's deployment layers (bringup/, demo/) host sim_bridge's nodes;
 * stage_planner's layers import downwards only:
   core < planners < learning < registry < runtime < ros < bringup < cli, demo;
-* the trainer (learning.train) is imported only by entry points (cli/);
+* the trainer (learning.train, and learning.distill, its last stage, which drives it) is imported
+  only by entry points (cli/);
 * rclpy is reachable only from ros/ and bringup/ (stage_planner), map_server_node/report_edge
   (topo_map), the ROS helpers of stage_msgs_py and sim_bridge's nodes;
 * nothing in sim_bridge reaches torch.
@@ -34,6 +35,7 @@ ROS_ALLOWED = ('stage_planner.ros.', 'stage_planner.bringup.', 'stage_planner.de
                'topo_map.report_edge', 'stage_msgs_py.qos', 'stage_msgs_py.ros', 'stage_msgs_py.node_runner',
                'sim_bridge.sim_node', 'sim_bridge.mission_watch_node', 'sim_bridge.bag_writer')
 TRAINER = 'stage_planner.learning.train'
+TRAINER_STAGES = {TRAINER, 'stage_planner.learning.distill'}   # the trainer and its last stage, which runs it
 
 
 def module_files(root: str) -> Dict[str, str]:
@@ -108,7 +110,7 @@ def check(root: str) -> List[str]:
             if pm == pd == 'stage_planner' and layer(m) in LAYER_RANK and layer(d) in LAYER_RANK \
                     and LAYER_RANK[layer(d)] > LAYER_RANK[layer(m)]:
                 bad.append(f'{m} imports {d}: layer {layer(m)} must not depend on {layer(d)}')
-            if d == TRAINER and not m.startswith('stage_planner.cli.'):
+            if d in TRAINER_STAGES and not (m.startswith('stage_planner.cli.') or m in TRAINER_STAGES):
                 bad.append(f'{m} imports {d}: only entry points (stage_planner.cli) import the trainer')
     # cycles (depth-first search over project modules)
     state: Dict[str, int] = {}

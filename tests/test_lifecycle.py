@@ -121,7 +121,12 @@ def test_deactivated_mid_mission_holds_then_the_team_finishes(team_factory):
     team = team_factory(scenario=SCN['blocked'], time_scale=4.0, with_map_server=False)
     assert team.wait_for(lambda: team.step() >= 2, 90), team.log('sim_bridge')[-5:]
     assert _lifecycle('robot2', 'deactivate') == (0, '/robot2/stage_planner: inactive')
-    held_at = team.step()
+    # the step robot2 was in when it went inactive, by its own log (the sim's record of the team
+    # step can lag behind on a loaded machine): at most the goal it was driving to is finished
+    import re
+    said = [int(m.group(1)) for line in team.log('robot2/stage_planner')
+            for m in [re.search(r'inactive: holding, no new goals \(step (\d+)', line)] if m]
+    held_at = max([team.step()] + said[-1:])
     n_goals = sum('goal node' in line for line in team.log('robot2/stage_planner'))
     time.sleep(8.0)                                               # 32 s of sim time
     goals_since = sum('goal node' in line for line in team.log('robot2/stage_planner')) - n_goals

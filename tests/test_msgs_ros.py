@@ -135,3 +135,29 @@ def test_sim_robot_state_flood_gives_bounded_warnings(ctx, capfd):
         node.destroy_node()
     lines = [ln for ln in capfd.readouterr().err.splitlines() if 'ignored robot_state' in ln]
     assert 1 <= len(lines) <= throttled_bound(elapsed, SimNode.STATE_WARN_PERIOD_S), (elapsed, lines)
+
+
+def test_sigint_inside_an_rclpy_call_counts_as_the_stop_whatever_it_turns_into():
+    """A SIGINT landing in rclpy's C++ code can leave it as another exception (pybind11's
+    'Unable to convert call argument' RuntimeError while a taken message is converted): with
+    interrupt_on_sigint installed, stopped_meanwhile() says it was the stop, so a node's main exits
+    cleanly instead of re-raising; without a SIGINT it says no (a real fault is still raised)."""
+    import os
+    import signal
+    import rclpy
+    from stage_msgs_py.ros import interrupt_on_sigint, stopped_meanwhile
+    before = signal.getsignal(signal.SIGINT)
+    rclpy.init()
+    try:
+        interrupt_on_sigint()
+        assert not stopped_meanwhile()
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)             # the handler runs at the next bytecode
+        assert stopped_meanwhile() and rclpy.ok()    # the context is still valid for the last words
+        interrupt_on_sigint()           # a fresh install (the next main) starts clean
+        assert not stopped_meanwhile()
+    finally:
+        signal.signal(signal.SIGINT, before)
+        rclpy.try_shutdown()
+    assert stopped_meanwhile()          # the context's shutdown is a stop too

@@ -21,10 +21,11 @@ def _topo_map_subparsers():
 def map_parsers():
     """console script (or topo-map sub-command) -> its parser, for every one that reads or writes a map."""
     from stage_planner.bringup import mission
-    from stage_planner.cli import eval as eval_cli, exact, rollout, train
+    from stage_planner.cli import distill, eval as eval_cli, exact, rollout, train
     from topo_map import report_edge
     out = {f'topo-map {name}': p for name, p in _topo_map_subparsers().items()}
-    out.update({'stage-train': train.build_parser(), 'stage-eval': eval_cli.build_parser(),
+    out.update({'stage-train': train.build_parser(), 'stage-distill': distill.build_parser(),
+                'stage-eval': eval_cli.build_parser(),
                 'stage-exact': exact.build_parser(), 'stage-rollout': rollout.build_parser(),
                 'stage-bringup': mission.build_parser(), 'stage-report-edge': report_edge.build_parser()})
     return out

@@ -182,10 +182,27 @@ def sigint_ignored():
         signal.signal(signal.SIGINT, before)
 
 
+_interrupted = []      # SIGINTs seen since interrupt_on_sigint() was installed
+
+
+def interrupt_on_sigint() -> None:
+    """SIGINT raises KeyboardInterrupt (the rclpy context stays valid for a node's last words) and is
+    remembered: landing inside rclpy's C++ code, e.g. while a taken message is converted to Python,
+    the interrupt comes out as another exception (pybind11 turns it into ``RuntimeError: Unable to
+    convert call argument``), which :func:`stopped_meanwhile` still recognises as the stop."""
+    _interrupted.clear()
+
+    def handler(signum, frame):
+        _interrupted.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+
+
 def stopped_meanwhile() -> bool:
-    """True once rclpy's context is shut down, as its SIGTERM handler does. A node's ``main`` asks
-    this when the node's constructor raised: stopped while it was still being built, the rclpy calls
-    in the constructor fail on the dead context, and that is the stop, not a fault to report with a
-    traceback."""
+    """True once rclpy's context is shut down, as its SIGTERM handler does, or once SIGINT arrived
+    under :func:`interrupt_on_sigint`. A node's ``main`` asks this when something raised: stopped
+    while the node was still being built, or interrupted inside an rclpy call, the exception is the
+    stop, not a fault to report with a traceback."""
     import rclpy
-    return not rclpy.ok()
+    return bool(_interrupted) or not rclpy.ok()

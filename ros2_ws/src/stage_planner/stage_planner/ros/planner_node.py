@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import sys
 import time
 import traceback
@@ -56,7 +55,8 @@ from stage_msgs_py import topics
 from stage_msgs_py.health import PERIOD_S as HEALTH_PERIOD_S
 from stage_msgs_py.node_runner import MissionConflict, bad_ros_args, fail
 from stage_msgs_py.qos import command_qos, sensor_qos, shared_state_qos
-from stage_msgs_py.ros import DiagnosticsPublisher, make_publisher, sigint_ignored, stopped_meanwhile
+from stage_msgs_py.ros import (DiagnosticsPublisher, interrupt_on_sigint, make_publisher, sigint_ignored,
+                              stopped_meanwhile)
 
 from stage_planner.registry import policy_file
 from stage_planner.runtime.arrival import quaternion_from_yaw, yaw_from_quaternion
@@ -540,7 +540,7 @@ def main(args: Optional[List[str]] = None) -> int:
     # the executor exists before SIGINT can arrive: one interrupted half-way through its creation
     # would never be shut down and its guard condition would fail at interpreter exit
     rclpy.get_global_executor()
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    interrupt_on_sigint()
     node = None
     try:
         node = PlannerNode()
