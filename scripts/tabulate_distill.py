@@ -76,7 +76,7 @@ def main(argv=None) -> int:
         return 2
     machines = sorted({json.dumps(r.get('machine', {}).get('cpu_model')) for s in recs.values() for r in s.values()})
     text = ('# Lookahead distillation of the benchmark policies\n\n'
-            f'Made by `python scripts/tabulate_distill.py {" ".join(os.path.relpath(p, REPO) for p in sorted(a.records))}` '
+            f'Made by `python scripts/tabulate_distill.py {" ".join(os.path.relpath(p, REPO) for p in sorted(a.records) if not p.endswith("_actor.json"))}` '
             f'from the records of `scripts/trial_distill.py` (each names its command, commit and machine: '
             f'{", ".join(machines)}, 2 cores). Benchmark list: eval seed 7, 1,000 episodes, the same for every '
             'method; validation list: eval seed 11, 1,000 episodes (selects the round kept). Wall: the '
