@@ -71,6 +71,7 @@ def test_a_second_sigint_during_the_planners_last_words_does_not_cut_them(ros_en
     try:
         assert mod.main(['stage_planner']) == 0
         assert done == ['last_words', 'destroy_node']
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler   # main()'s own, restored
+        # main()'s own handler (interrupt_on_sigint's), restored after the last words
+        assert getattr(signal.getsignal(signal.SIGINT), '__qualname__', '') == 'interrupt_on_sigint.<locals>.handler'
     finally:
         signal.signal(signal.SIGINT, before)
