@@ -362,8 +362,8 @@ def run_task(cfg: BenchConfig, map_name: str, N: int, method: str, seed: Optiona
             from stage_planner.learning.distill import distill, save_distilled
             save_distilled(path, src, tc, topo, distill(tc, topo, load_checkpoint(src, topo)[0]))
         if src != path:
-            extra.update(distill_wall_s=read_card(path)['distill']['wall_s'],
-                         distill_kept_round=read_card(path)['distill']['kept_round'])
+            d = read_card(path)['distill']
+            extra.update(distill_wall_s=d['wall_s'], distill_kept_round=d['kept_round'])
         policy = load_policy(path, topo)
         extra.update(policy=repo_path(path), policy_sha256=file_sha256(path))
     elif method in DERIVED:

@@ -43,6 +43,13 @@ def config_for(a, seed: int):
                                   'horizon': ov.horizon, 'seed': seed}, TrainConfig.from_yaml(a.config))
 
 
+def move_files(src: str, dst: str) -> None:
+    """A seed's checkpoint, card, curve and log: ``src.*`` -> ``dst.*`` (those that exist)."""
+    for ext in ('.pt', '.json', '.curve.csv', '.curve.png', '.log'):
+        if os.path.exists(src + ext):
+            os.replace(src + ext, dst + ext)
+
+
 def distill_seed(a, seed: int, pt: str) -> Optional[str]:
     """A seed trained before its recipe distilled (a card without ``distill``, the same training
     config otherwise) gets the distillation stage, as ``stage-train`` would have ended: the checkpoint
@@ -54,9 +61,7 @@ def distill_seed(a, seed: int, pt: str) -> Optional[str]:
     if not cfg.trained_like(card.get('train_config') or {}):
         return f'seed {seed}: {os.path.relpath(pt, REPO)} was trained with another config: move it away to train it again'
     pg = pt[:-3] + '_pg'
-    for ext in ('.pt', '.json', '.curve.csv', '.curve.png', '.log'):
-        if os.path.exists(pt[:-3] + ext):
-            os.replace(pt[:-3] + ext, pg + ext)
+    move_files(pt[:-3], pg)
     cmd = [sys.executable, '-m', 'stage_planner.cli.distill', '--config', a.config, '--policy', os.path.relpath(pg + '.pt', REPO),
            '--out', os.path.relpath(pt, REPO)]
     with open(pt[:-3] + '.log', 'w') as log:
@@ -68,9 +73,7 @@ def train_seed(a, seed: int) -> str:
     pt = os.path.join(a.out, f's{seed}.pt')
     pg = pt[:-3] + '_pg.pt'
     if os.path.isfile(pg) and not os.path.isfile(pt[:-3] + '.json'):     # an interrupted distillation
-        for ext in ('.pt', '.json', '.curve.csv', '.curve.png', '.log'):
-            if os.path.exists(pg[:-3] + ext):
-                os.replace(pg[:-3] + ext, pt[:-3] + ext)
+        move_files(pg[:-3], pt[:-3])
     if os.path.isfile(pt) and os.path.isfile(pt[:-3] + '.json'):
         return distill_seed(a, seed, pt) or f'seed {seed}: done already'
     cmd = [sys.executable, '-m', 'stage_planner.cli.train', '--config', a.config, '--map', a.map, *overrides(a),

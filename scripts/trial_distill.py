@@ -24,7 +24,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -137,8 +137,7 @@ def main(argv=None) -> int:
     print('trial_distill config: ' + json.dumps(asdict(cfg)), file=sys.stderr, flush=True)
     t0, commit = time.time(), git_commit()
     # the checkpoint's own training config with this trial's distillation settings
-    card_tc = TrainConfig.from_dict({k: v for k, v in (card.get('train_config') or {}).items()
-                                     if k in {f.name for f in fields(TrainConfig)}})
+    card_tc = TrainConfig.from_card(card)
     tc = TrainConfig.from_dict({'imitation_rows': cfg.rows, 'map': cfg.map, 'num_robots': cfg.num_robots,
                                 'horizon': cfg.horizon, 'distill_rounds': cfg.rounds, 'distill_samples': cfg.samples,
                                 'distill_min_gain': cfg.min_gain, 'distill_demo_episodes': cfg.demo_episodes,

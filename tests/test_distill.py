@@ -26,11 +26,9 @@ def _same(a: dict, b: dict) -> bool:
 
 def _p05():
     """The shipped simple-case policy, its map and its training config with TINY distillation settings."""
-    from dataclasses import fields
     topo = load_map('simple_case', ScenarioOverrides(horizon=20))
     actor, card = load_checkpoint(P05, topo)
-    known = {f.name for f in fields(TrainConfig)}
-    trained = TrainConfig.from_dict({k: v for k, v in card['train_config'].items() if k in known})
+    trained = TrainConfig.from_card(card)
     return topo, TrainConfig.from_dict({'horizon': 20, **TINY}, trained).validate(), actor
 
 

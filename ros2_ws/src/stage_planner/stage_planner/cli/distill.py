@@ -46,9 +46,7 @@ def build_parser() -> OneLineParser:
 def config_from(args, card: dict) -> TrainConfig:
     """IN's training config with the distillation settings (recipe < --config < flags) and the map
     and overrides of the command line where given."""
-    known = {f.name for f in fields(TrainConfig)}
-    trained = TrainConfig.from_dict({k: v for k, v in (card.get('train_config') or {}).items() if k in known},
-                                    source=f'{args.policy} model card')
+    trained = TrainConfig.from_card(card, source=f'{args.policy} model card')
     settings = TrainConfig.from_yaml(args.config or package_config(DEFAULT_CONFIG))
     over = {k: getattr(settings, k) for k in DISTILL_ONLY}
     over.update({k: v for k, v in (('map', args.map), ('passable_prob', args.passable_prob),

@@ -248,6 +248,14 @@ class TrainConfig:
         return self
 
     @staticmethod
+    def from_card(card: dict, source: str = 'model card') -> 'TrainConfig':
+        """The training config a model card records (``card['train_config']``), its fields deleted
+        since left out (the others keep their defaults, which keep the old behaviour)."""
+        known = {f.name for f in fields(TrainConfig)}
+        return TrainConfig.from_dict({k: v for k, v in (card.get('train_config') or {}).items() if k in known},
+                                     source=source)
+
+    @staticmethod
     def from_yaml(path: str, base: Optional['TrainConfig'] = None) -> 'TrainConfig':
         import yaml
         try:
